@@ -1,0 +1,1 @@
+"""astroclimb controller: robot model, planning, runtime; knows no concrete backend."""

@@ -1,0 +1,51 @@
+"""The `astroclimb` command: the composition root, the one place that wires backends to the controller.
+
+Each subcommand lives in its own module here, exposing ``register(subparsers)``; heavy imports
+(pinocchio, pybullet, drivers) happen inside the command, so ``astroclimb --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from typing import Sequence
+
+from controller.errors import AstroclimbError
+
+COMMANDS: tuple[str, ...] = (
+    "controller.cli.model_cmd",
+    "controller.cli.config_cmd",
+    "controller.cli.bench_cmd",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="astroclimb",
+        description="Walk a HubRobo-class climbing robot across an asteroid: RAMP gait planning, "
+                    "a fixed-rate controller, simulated (pybullet) and hardware backends.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except AstroclimbError as exc:
+        if getattr(args, "json", False):
+            print(json.dumps({"error": str(exc), "type": type(exc).__name__}))
+        print(f"astroclimb: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("astroclimb: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

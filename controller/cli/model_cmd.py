@@ -1,0 +1,64 @@
+"""`astroclimb model`: the robot model as the controller sees it (a check that URDF and config agree)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("model", help="print the robot model: joints and limits, masses, nominal stance")
+    add_config_arg(p)
+    add_json_arg(p)
+    p.set_defaults(func=run)
+
+
+def model_summary(cfg) -> dict[str, Any]:
+    """The facts `astroclimb model` prints, as plain data."""
+    from controller.robot.model import RobotModel
+
+    model = RobotModel(cfg.urdf_path)
+    s = cfg.stance
+    feet = model.nominal_feet_base(s.foot_x_m, s.foot_y_m, s.height_m)
+    joints = model.ik(feet, margin_rad=cfg.robot.joint_limit_margin_rad)
+    dyn = model.dynamics(model.configuration(joints))
+    return {
+        "urdf": str(model.urdf_path),
+        "total_mass_kg": model.total_mass_kg,
+        "base_box_m": model.base_box_m,
+        "base_low_m": model.base_low_m,
+        "joints": [{"name": n, "lower_deg": float(np.degrees(lo)), "upper_deg": float(np.degrees(hi)),
+                    "effort_nm": float(e), "velocity_rad_s": float(v)}
+                   for n, lo, hi, e, v in zip(model.joint_names, model.lower_rad, model.upper_rad,
+                                              model.effort_limit_nm, model.velocity_limit_rad_s)],
+        "nominal_stance": {
+            "feet_base_m": {l: feet[i] for i, l in enumerate(model.limbs)},
+            "joints_deg": {n: float(np.degrees(a)) for n, a in zip(model.joint_names, joints)},
+            "manipulability_m3": {l: float(w) for l, w in zip(model.limbs, dyn.manipulability)},
+            "com_base_m": dyn.com_base_m,
+        },
+    }
+
+
+def _human(r: dict[str, Any]) -> str:
+    lines = [f"robot description: {r['urdf']}",
+             f"total mass: {r['total_mass_kg']:.5f} kg    base box: {np.round(r['base_box_m'], 4).tolist()} m"
+             f"    b_low: {r['base_low_m']:.4f} m", "", "joint          lower     upper   (deg)"]
+    lines += [f"{j['name']:<12} {j['lower_deg']:7.1f}  {j['upper_deg']:7.1f}" for j in r["joints"]]
+    st = r["nominal_stance"]
+    lines += ["", "nominal stance     foot in base frame (m)        yaw   pitch   knee (deg)   manipulability (m^3)"]
+    for limb, p in st["feet_base_m"].items():
+        a = [st["joints_deg"][f"{limb}_{k}"] for k in ("yaw", "pitch", "knee")]
+        lines.append(f"  {limb}   ({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:+.3f})    "
+                     f"{a[0]:6.1f} {a[1]:6.1f} {a[2]:7.1f}      {st['manipulability_m3'][limb]:.3e}")
+    lines.append(f"  centre of mass in base frame: {np.round(st['com_base_m'], 5).tolist()} m")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    emit(model_summary(config_of(args)), args.json, _human)
+    return 0

@@ -1,0 +1,329 @@
+"""One TOML file describes a robot setup; it loads into frozen dataclasses, validated field by field.
+
+Every field declares its type, unit and range in its metadata; the loader checks each value and
+rejects unknown keys (a typo is an error, not a silently ignored setting). An error is one line that
+names the file, the key and what was expected::
+
+    hubrobo.toml: gait.swing_s: expected a number > 0 (s), got -1
+
+The simulator's ``[sim]`` section is validated here, so a bad file fails before anything moves; the
+``[hardware]`` table is kept as it is and validated by the drivers that own it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from controller.errors import ConfigError
+from controller.robot.describe import LIMBS, URDF_PATH
+
+CONFIG_DIR = Path(__file__).with_name("configs")
+DEFAULT_CONFIG = CONFIG_DIR / "hubrobo.toml"
+
+
+# ---------------------------------------------------------------------------- field declarations
+def num(default: float, unit: str, *, gt: float | None = None, ge: float | None = None,
+        lt: float | None = None, le: float | None = None, integer: bool = False) -> Any:
+    """A number field with its unit and range (``integer`` demands a whole number)."""
+    return field(default=default, metadata={"kind": "int" if integer else "float", "unit": unit,
+                                            "gt": gt, "ge": ge, "lt": lt, "le": le})
+
+
+def vec(default: tuple[float, ...], unit: str) -> Any:
+    """A fixed-length vector of finite numbers."""
+    return field(default=default, metadata={"kind": "vec", "unit": unit, "n": len(default)})
+
+
+def text(default: str, choices: tuple[str, ...] | None = None) -> Any:
+    """A string field, optionally one of ``choices``."""
+    return field(default=default, metadata={"kind": "str", "choices": choices})
+
+
+def flag(default: bool) -> Any:
+    """A boolean field."""
+    return field(default=default, metadata={"kind": "bool"})
+
+
+def names(default: tuple[str, ...], choices: tuple[str, ...]) -> Any:
+    """A list of names, each one of ``choices``."""
+    return field(default=default, metadata={"kind": "names", "choices": choices})
+
+
+def section(cls: type) -> Any:
+    """A nested table."""
+    return field(default_factory=cls, metadata={"kind": "section"})
+
+
+# ---------------------------------------------------------------------------- the sections
+@dataclass(frozen=True)
+class RobotConfig:
+    """Which robot description, and how far inside its joint limits the controller stays."""
+
+    urdf: str = text("")  # empty: the shipped HubRobo URDF; relative paths are from the config file
+    joint_limit_margin_deg: float = num(2.0, "deg", ge=0.0, le=30.0)
+
+    def urdf_path(self, config_dir: Path) -> Path:
+        """The URDF file this config names."""
+        if not self.urdf:
+            return URDF_PATH
+        p = Path(self.urdf)
+        return p if p.is_absolute() else config_dir / p
+
+    @property
+    def joint_limit_margin_rad(self) -> float:
+        return math.radians(self.joint_limit_margin_deg)
+
+
+@dataclass(frozen=True)
+class StanceConfig:
+    """The nominal stance: feet at (+-foot_x, +-foot_y) from the base centre, base height_m above them."""
+
+    foot_x_m: float = num(0.14, "m", gt=0.0, le=0.5)
+    foot_y_m: float = num(0.14, "m", gt=0.0, le=0.5)
+    height_m: float = num(0.11, "m", gt=0.0, le=0.5)
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    """Periodic one-limb-at-a-time gait: timing and step geometry."""
+
+    order: tuple[str, ...] = names(("lh", "rh", "lf", "rf"), LIMBS)  # rear limbs first, then front
+    stride_m: float = num(0.08, "m", ge=0.0, le=0.2)
+    step_height_m: float = num(0.04, "m", gt=0.0, le=0.15)
+    heading_deg: float = num(0.0, "deg", ge=-180.0, le=180.0)
+    swing_s: float = num(1.75, "s", gt=0.0, le=60.0)
+    base_move_s: float = num(1.75, "s", gt=0.0, le=60.0)
+    release_timeout_s: float = num(1.0, "s", gt=0.0, le=60.0)
+    grasp_timeout_s: float = num(1.0, "s", gt=0.0, le=60.0)
+    grasp_retries: int = num(1, "count", ge=0, le=10, integer=True)
+
+
+@dataclass(frozen=True)
+class RampConfig:
+    """Reaction-Aware Motion Planning: LRST weights, collision lift, momentum distribution."""
+
+    c1: float = num(7.0, "1/N (weight of max |dL_lin/dt|)", ge=0.0)
+    c2: float = num(1.75, "1/(N m) (weight of max |dL_ang/dt|)", ge=0.0)
+    c3: float = num(30.0, "1/m (weight of the step-height error)", ge=0.0)
+    h_add_m: float = num(0.02, "m", ge=0.0, le=0.2)
+    alpha: str = text("auto", ("auto", "fixed"))
+    alpha_fixed: float = num(0.3, "fraction", ge=0.0, le=1.0)
+    w_min: float = num(1.2e-3, "m^3 (manipulability sqrt(det(J J^T)))", ge=0.0)
+    w_max: float = num(2.5e-3, "m^3 (manipulability sqrt(det(J J^T)))", gt=0.0)
+    sample_dt_s: float = num(0.01, "s", gt=0.0, le=0.1)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """The fixed-rate control loop."""
+
+    rate_hz: float = num(500.0, "Hz", ge=10.0, le=2000.0)
+
+
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """Per-joint limits Ruckig enforces on what reaches the motors."""
+
+    max_velocity_rad_s: float = num(2.0, "rad/s", gt=0.0, le=20.0)
+    max_acceleration_rad_s2: float = num(10.0, "rad/s^2", gt=0.0, le=500.0)
+    max_jerk_rad_s3: float = num(100.0, "rad/s^3", gt=0.0, le=1.0e5)
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    """IMU reaction monitor thresholds.
+
+    Defaults come from the holding force: a whole-robot acceleration a needs M a of grip; with
+    M = 2.25 kg and 0.9 N per gripper, 0.4 m/s^2 takes a full gripper's hold. The levels are fractions
+    of that (warn 1/8, slow 1/4, stop 1/2); angular ones the same with a 0.2 m lever and
+    ~0.02 kg m^2 of yaw inertia (0.9 N * 0.2 m / 0.02 kg m^2 = 9 rad/s^2).
+    """
+
+    lin_warn_m_s2: float = num(0.05, "m/s^2", gt=0.0)
+    lin_slow_m_s2: float = num(0.1, "m/s^2", gt=0.0)
+    lin_stop_m_s2: float = num(0.2, "m/s^2", gt=0.0)
+    ang_warn_rad_s2: float = num(1.1, "rad/s^2", gt=0.0)
+    ang_slow_rad_s2: float = num(2.25, "rad/s^2", gt=0.0)
+    ang_stop_rad_s2: float = num(4.5, "rad/s^2", gt=0.0)
+    filter_hz: float = num(20.0, "Hz", gt=0.0, le=500.0)
+    slow_factor: float = num(0.5, "fraction", gt=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Watchdog and command limits."""
+
+    max_missed_reads: int = num(5, "count", ge=1, le=1000, integer=True)
+    max_joint_step_rad: float = num(0.05, "rad per cycle", gt=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """The fractal terrain the simulator builds."""
+
+    size_m: float = num(1.28, "m", gt=0.1, le=20.0)
+    resolution_m: float = num(0.005, "m", gt=0.0005, le=0.1)
+    sigma_m: float = num(0.03, "m", ge=0.0, le=0.5)
+    hurst: float = num(0.8, "Hurst exponent", gt=0.0, lt=1.0)
+    seed: int = num(1, "seed", ge=0, integer=True)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The paper's asteroid world for the pybullet backend."""
+
+    gravity_m_s2: tuple[float, float, float] = vec((0.0, 0.0, -9.81e-6), "m/s^2")
+    physics_dt_s: float = num(0.001, "s", gt=0.0, le=0.01)
+    contact_stiffness_n_m: float = num(4000.0, "N/m", gt=0.0)
+    contact_damping_n_s_m: float = num(1.0, "N s/m", ge=0.0)
+    holding_force_n: float = num(0.9, "N", gt=0.0)
+    gripper_close_s: float = num(0.2, "s", ge=0.0, le=60.0)
+    gripper_open_s: float = num(0.2, "s", ge=0.0, le=60.0)
+    servo_kp_nm_rad: float = num(10.0, "N m/rad", gt=0.0)
+    servo_kd_nm_s_rad: float = num(0.3, "N m s/rad", ge=0.0)
+    servo_torque_limit_nm: float = num(1.5, "N m", gt=0.0)
+    imu_accel_noise_m_s2: float = num(0.0, "m/s^2 (std)", ge=0.0)
+    imu_gyro_noise_rad_s: float = num(0.0, "rad/s (std)", ge=0.0)
+    imu_accel_bias_m_s2: tuple[float, float, float] = vec((0.0, 0.0, 0.0), "m/s^2")
+    imu_gyro_bias_rad_s: tuple[float, float, float] = vec((0.0, 0.0, 0.0), "rad/s")
+    terrain: TerrainConfig = section(TerrainConfig)
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole robot setup. ``source`` is the file it came from (for messages and relative paths)."""
+
+    robot: RobotConfig = section(RobotConfig)
+    stance: StanceConfig = section(StanceConfig)
+    gait: GaitConfig = section(GaitConfig)
+    ramp: RampConfig = section(RampConfig)
+    loop: LoopConfig = section(LoopConfig)
+    smoothing: SmoothingConfig = section(SmoothingConfig)
+    monitor: MonitorConfig = section(MonitorConfig)
+    safety: SafetyConfig = section(SafetyConfig)
+    sim: SimConfig = section(SimConfig)
+    hardware: Mapping[str, Any] | None = field(default=None, metadata={"kind": "table"})
+    """The robot's wiring (ports, IDs, offsets). Opaque here: the drivers own and validate it when the
+    hardware backend is built, so the controller stays ignorant of buses and devices."""
+    source: str = field(default="<defaults>", metadata={"kind": "internal"})
+
+    @property
+    def urdf_path(self) -> Path:
+        """The robot description this config names."""
+        base = Path(self.source).parent if self.source != "<defaults>" else Path.cwd()
+        return self.robot.urdf_path(base)
+
+
+# ---------------------------------------------------------------------------- loading
+def load_config(path: Path | str = DEFAULT_CONFIG) -> Config:
+    """Read and validate a TOML setup file; raises ConfigError with file and key on any problem."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror or exc})") from exc
+    try:
+        table = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
+    return config_from_table(table, source=str(path))
+
+
+def config_from_table(table: dict[str, Any], source: str = "<table>") -> Config:
+    """Validate an already-parsed table (what :func:`load_config` does after reading the file)."""
+    cfg = _build(Config, table, source, "")
+    cfg = dataclasses.replace(cfg, source=source)
+    _cross_check(cfg, source)
+    return cfg
+
+
+def _build(cls: type, table: Any, source: str, prefix: str) -> Any:
+    where = prefix.rstrip(".") or "top level"
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: {where}: expected a table, got {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.metadata.get("kind") != "internal"}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise ConfigError(f"{source}: {prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(fields))})")
+    values = {}
+    for name, f in fields.items():
+        if name not in table:
+            continue
+        key = f"{prefix}{name}"
+        if f.metadata["kind"] == "section":
+            values[name] = _build(f.default_factory, table[name], source, key + ".")  # type: ignore[misc]
+        else:
+            values[name] = _check(f.metadata, table[name], source, key)
+    return cls(**values)
+
+
+def _check(meta: dict[str, Any], value: Any, source: str, key: str) -> Any:
+    kind = meta["kind"]
+
+    def fail(expected: str) -> ConfigError:
+        return ConfigError(f"{source}: {key}: expected {expected}, got {value!r}")
+
+    if kind in ("float", "int"):
+        unit = meta["unit"]
+        bounds = [f"{op} {meta[k]:g}" for k, op in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="))
+                  if meta[k] is not None]
+        what = ("a whole number" if kind == "int" else "a number") + (" " + " and ".join(bounds) if bounds else "")
+        what += f" ({unit})"
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise fail(what)
+        if kind == "int" and not isinstance(value, int):
+            raise fail(what)
+        if not math.isfinite(value):
+            raise fail(what)
+        if (meta["gt"] is not None and not value > meta["gt"]) or (meta["ge"] is not None and not value >= meta["ge"]) \
+                or (meta["lt"] is not None and not value < meta["lt"]) or (meta["le"] is not None and not value <= meta["le"]):
+            raise fail(what)
+        return int(value) if kind == "int" else float(value)
+    if kind == "vec":
+        n = meta["n"]
+        what = f"a list of {n} finite numbers ({meta['unit']})"
+        if not isinstance(value, list) or len(value) != n or any(
+                isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value):
+            raise fail(what)
+        return tuple(float(v) for v in value)
+    if kind == "str":
+        choices = meta["choices"]
+        if not isinstance(value, str) or (choices and value not in choices):
+            raise fail(f"one of {', '.join(map(repr, choices))}" if choices else "a string")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise fail("true or false")
+        return value
+    if kind == "table":
+        if not isinstance(value, dict):
+            raise fail("a table")
+        return MappingProxyType(value)
+    if kind == "names":
+        choices = meta["choices"]
+        if not isinstance(value, list) or not value or any(v not in choices for v in value):
+            raise fail(f"a non-empty list of names from {', '.join(map(repr, choices))}")
+        return tuple(value)
+    raise AssertionError(f"unhandled field kind {kind}")
+
+
+def _cross_check(cfg: Config, source: str) -> None:
+    """Rules that tie several keys together."""
+    if sorted(cfg.gait.order) != sorted(LIMBS):
+        raise ConfigError(f"{source}: gait.order: expected each of {', '.join(LIMBS)} exactly once, "
+                          f"got {list(cfg.gait.order)!r}")
+    if not cfg.ramp.w_min < cfg.ramp.w_max:
+        raise ConfigError(f"{source}: ramp.w_max: expected a number > ramp.w_min ({cfg.ramp.w_min:g}), "
+                          f"got {cfg.ramp.w_max!r}")
+    m = cfg.monitor
+    for kind, unit in (("lin", "m_s2"), ("ang", "rad_s2")):
+        warn, slow, stop = (getattr(m, f"{kind}_{lvl}_{unit}") for lvl in ("warn", "slow", "stop"))
+        if not warn <= slow <= stop:
+            raise ConfigError(f"{source}: monitor.{kind}_slow_{unit}: expected warn <= slow <= stop, "
+                              f"got {warn:g}, {slow:g}, {stop:g}")

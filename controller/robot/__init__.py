@@ -1,0 +1,1 @@
+"""The robot description (URDF) and the Pinocchio robot model."""

@@ -1,0 +1,371 @@
+"""HubRobo's rigid-body model on Pinocchio: kinematics, Jacobians, inertia blocks, closed-form IK.
+
+Conventions used by every caller:
+- Joint vectors are 12 long in limb order LF, LH, RH, RF, each limb (yaw, pitch, knee), radians.
+  Pinocchio's own ordering differs; this class maps.
+- A configuration ``q`` is Pinocchio's free-flyer form: base position (3, m, world), base orientation
+  quaternion (x, y, z, w), then the joints in *Pinocchio's* order. Build one with :meth:`configuration`.
+- The base twist is Pinocchio's free-flyer velocity: linear velocity of the base origin and angular
+  velocity, both expressed in the base frame. The base origin is the base's centre of mass.
+- Jacobians and inertia blocks are expressed in the base frame (axes of the base, reference point the
+  base origin), which is what the momentum distribution of RAMP needs and what a base-mounted IMU sees.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from controller.errors import JointLimitError, ModelError, UnreachableError
+from controller.robot.describe import JOINT_ROLES, LIMBS, URDF_PATH
+
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class LimbGeometry:
+    """One limb's kinematic figures, read from the URDF (metres, radians)."""
+
+    name: str
+    hip_m: np.ndarray  # yaw joint position in the base frame
+    hip_yaw_rad: float  # yaw of the hip frame about the base z
+    coxa_m: np.ndarray  # yaw joint -> pitch joint, in the hip frame
+    femur_m: float
+    tibia_m: float
+    lower_rad: np.ndarray  # (3,) yaw, pitch, knee
+    upper_rad: np.ndarray
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """Jacobians and inertia blocks of one configuration, all in the base frame (see module doc).
+
+    Attributes:
+        J_m: (4, 3, 3) foot linear velocity w.r.t. each limb's own joints (J_m,i of the paper).
+        J_b: (4, 3, 6) foot linear velocity w.r.t. the base twist (J_b,i).
+        H_b: (6, 6) base block of the joint-space inertia: momentum of the whole robot per base twist.
+        H_bm: (4, 6, 3) base-limb coupling blocks: momentum (linear; angular about the base origin)
+            per limb joint velocity.
+        com_base_m: (3,) centre of mass in the base frame.
+        manipulability: (4,) sqrt(det(J_m J_m^T)) per limb, m^3/rad^3.
+    """
+
+    J_m: np.ndarray
+    J_b: np.ndarray
+    H_b: np.ndarray
+    H_bm: np.ndarray
+    com_base_m: np.ndarray
+    manipulability: np.ndarray
+
+
+def manipulability(J: np.ndarray) -> np.ndarray:
+    """Yoshikawa's measure sqrt(det(J J^T)) for one (3, n) Jacobian or a stack (..., 3, n)."""
+    JJt = J @ np.swapaxes(J, -1, -2)
+    return np.sqrt(np.clip(np.linalg.det(JJt), 0.0, None))
+
+
+class RobotModel:
+    """The robot model every part of the controller uses; load once, query many times.
+
+    Not thread-safe: each thread that queries should own its RobotModel (loading takes ~10 ms).
+    """
+
+    limbs: tuple[str, ...] = LIMBS
+
+    def __init__(self, urdf_path: Path | str = URDF_PATH) -> None:
+        self.urdf_path = Path(urdf_path)
+        try:
+            text = self.urdf_path.read_text()
+        except OSError as exc:
+            raise ModelError(f"{self.urdf_path}: cannot read the robot description ({exc})") from exc
+        try:
+            self._pin = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+        except Exception as exc:  # pinocchio raises plain RuntimeError/ValueError
+            raise ModelError(f"{self.urdf_path}: not a loadable URDF ({exc})") from exc
+        self._data = self._pin.createData()
+        self.joint_names: tuple[str, ...] = tuple(f"{l}_{r}" for l in LIMBS for r in JOINT_ROLES)
+        self.foot_frames: tuple[str, ...] = tuple(f"{l}_foot" for l in LIMBS)
+        model = self._pin
+        missing = [n for n in self.joint_names if not model.existJointName(n)]
+        missing += [n for n in self.foot_frames if not model.existFrame(n)]
+        if missing:
+            raise ModelError(f"{self.urdf_path}: missing joints or frames {missing}")
+        jids = [model.getJointId(n) for n in self.joint_names]
+        # index of each of our 12 joints in pinocchio's q (after the 7 base entries) and v (after 6)
+        self._q_idx = np.array([model.joints[j].idx_q for j in jids])
+        self._v_idx = np.array([model.joints[j].idx_v for j in jids])
+        if np.any(np.array([model.joints[j].nq for j in jids]) != 1):
+            raise ModelError(f"{self.urdf_path}: every limb joint must be a 1-DoF revolute joint")
+        self._foot_fids = [model.getFrameId(n) for n in self.foot_frames]
+        self._limb_v = []  # each limb's joints are consecutive in pinocchio's v: a slice per limb
+        for i in range(4):
+            idx = self._v_idx[3 * i:3 * i + 3]
+            if not np.array_equal(idx, np.arange(idx[0], idx[0] + 3)):
+                raise ModelError(f"{self.urdf_path}: limb {LIMBS[i]} joints must form one chain")
+            self._limb_v.append(slice(int(idx[0]), int(idx[0]) + 3))
+        self._lower6 = np.tril_indices(6, -1)
+        self.lower_rad = np.array(model.lowerPositionLimit[self._q_idx])
+        self.upper_rad = np.array(model.upperPositionLimit[self._q_idx])
+        self.effort_limit_nm = np.array(model.effortLimit[self._v_idx])
+        self.velocity_limit_rad_s = np.array(model.velocityLimit[self._v_idx])
+        self.total_mass_kg = float(sum(inertia.mass for inertia in model.inertias))
+        self.limb_geometry = tuple(self._read_limb(i, limb) for i, limb in enumerate(LIMBS))
+        self.base_box_m, self.base_low_m = self._read_base_box(text)
+
+    # ------------------------------------------------------------------ description
+    def _read_limb(self, i: int, limb: str) -> LimbGeometry:
+        model = self._pin
+        yaw, pitch, knee = (model.getJointId(f"{limb}_{r}") for r in JOINT_ROLES)
+        hip = model.jointPlacements[yaw]
+        coxa = model.jointPlacements[pitch]
+        femur = model.jointPlacements[knee]
+        foot = model.frames[self._foot_fids[i]].placement
+        for what, se3 in (("pitch", coxa), ("knee", femur), ("foot", foot)):
+            if not np.allclose(se3.rotation, np.eye(3), atol=1e-9):
+                raise ModelError(f"{self.urdf_path}: {limb} {what} placement must not rotate")
+        if abs(femur.translation[1]) > 1e-9 or abs(femur.translation[2]) > 1e-9 or \
+                abs(foot.translation[1]) > 1e-9 or abs(foot.translation[2]) > 1e-9:
+            raise ModelError(f"{self.urdf_path}: {limb} femur and tibia must extend along their x axis")
+        for name, axis in ((f"{limb}_yaw", (0, 0, 1)), (f"{limb}_pitch", (0, -1, 0)), (f"{limb}_knee", (0, -1, 0))):
+            jm = model.joints[model.getJointId(name)]
+            if not _axis_matches(jm.shortname(), axis):
+                raise ModelError(f"{self.urdf_path}: joint {name} must turn about {axis}, found {jm.shortname()}")
+        R = hip.rotation
+        return LimbGeometry(
+            name=limb,
+            hip_m=np.array(hip.translation),
+            hip_yaw_rad=float(np.arctan2(R[1, 0], R[0, 0])),
+            coxa_m=np.array(coxa.translation),
+            femur_m=float(femur.translation[0]),
+            tibia_m=float(foot.translation[0]),
+            lower_rad=self.lower_rad[3 * i:3 * i + 3].copy(),
+            upper_rad=self.upper_rad[3 * i:3 * i + 3].copy(),
+        )
+
+    def _read_base_box(self, text: str) -> tuple[np.ndarray, float]:
+        root = ET.fromstring(text)
+        for link in root.iter("link"):
+            if link.get("name") == "base_link":
+                box = link.find("collision/geometry/box")
+                if box is None:
+                    break
+                size = np.array([float(s) for s in box.get("size", "").split()])
+                origin = link.find("collision/origin")
+                z0 = float(origin.get("xyz", "0 0 0").split()[2]) if origin is not None else 0.0
+                return size, float(size[2] / 2 - z0)
+        raise ModelError(f"{self.urdf_path}: base_link needs a box collision shape (its lower face is b_low)")
+
+    @property
+    def pinocchio_model(self) -> pin.Model:
+        """The underlying Pinocchio model (free-flyer base), for callers that need more."""
+        return self._pin
+
+    def limb_index(self, limb: str) -> int:
+        """0..3 for 'lf', 'lh', 'rh', 'rf'."""
+        try:
+            return LIMBS.index(limb)
+        except ValueError:
+            raise ModelError(f"unknown limb {limb!r}; limbs are {LIMBS}") from None
+
+    # ------------------------------------------------------------------ configurations
+    def configuration(self, joints_rad: np.ndarray, base_pos_m: np.ndarray | None = None,
+                      base_quat_xyzw: np.ndarray | None = None) -> np.ndarray:
+        """Pinocchio configuration from our 12 joint angles and a base pose (default: origin, level)."""
+        q = pin.neutral(self._pin)
+        if base_pos_m is not None:
+            q[:3] = base_pos_m
+        if base_quat_xyzw is not None:
+            quat = np.asarray(base_quat_xyzw, dtype=float)
+            q[3:7] = quat / np.linalg.norm(quat)
+        q[self._q_idx] = joints_rad
+        return q
+
+    def joints_of(self, q: np.ndarray) -> np.ndarray:
+        """Our 12 joint angles out of a Pinocchio configuration."""
+        return np.asarray(q)[self._q_idx].copy()
+
+    def velocity(self, joint_vel_rad_s: np.ndarray, base_twist: np.ndarray | None = None) -> np.ndarray:
+        """Pinocchio velocity vector from our 12 joint rates and a base twist (base frame; default 0)."""
+        v = np.zeros(self._pin.nv)
+        if base_twist is not None:
+            v[:6] = base_twist
+        v[self._v_idx] = joint_vel_rad_s
+        return v
+
+    def joint_velocity_of(self, v: np.ndarray) -> np.ndarray:
+        """Our 12 joint rates out of a Pinocchio velocity vector."""
+        return np.asarray(v)[self._v_idx].copy()
+
+    # ------------------------------------------------------------------ forward kinematics
+    def feet_in_world(self, q: np.ndarray) -> np.ndarray:
+        """(4, 3) foot (palm contact point) positions in the world frame, metres."""
+        pin.framesForwardKinematics(self._pin, self._data, q)
+        return np.array([self._data.oMf[f].translation for f in self._foot_fids])
+
+    def feet_in_base(self, joints_rad: np.ndarray) -> np.ndarray:
+        """(4, 3) foot positions in the base frame for 12 joint angles, metres."""
+        return self.feet_in_world(self.configuration(joints_rad))
+
+    def com_in_world(self, q: np.ndarray) -> np.ndarray:
+        """(3,) centre of mass of the whole robot in the world frame, metres."""
+        return np.array(pin.centerOfMass(self._pin, self._data, q))
+
+    def centroidal_momentum(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(6,) [linear (kg m/s), angular about the CoM (kg m^2/s)] in world axes."""
+        h = pin.computeCentroidalMomentum(self._pin, self._data, q, v)
+        return np.concatenate([h.linear, h.angular])
+
+    # ------------------------------------------------------------------ Jacobians and inertia
+    def dynamics(self, q: np.ndarray) -> Dynamics:
+        """Foot Jacobians, inertia blocks, CoM and manipulability at q, in the base frame."""
+        model, data = self._pin, self._data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        base = data.oMi[1]
+        R_T = base.rotation.T
+        J_b = np.empty((4, 3, 6))
+        J_m = np.empty((4, 3, 3))
+        for i, fid in enumerate(self._foot_fids):
+            J = R_T @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            J_b[i] = J[:, :6]
+            J_m[i] = J[:, self._limb_v[i]]
+        M = pin.crba(model, data, q)  # upper triangle only; base rows come before limb columns
+        H_b = M[:6, :6].copy()
+        H_b[self._lower6] = H_b.T[self._lower6]
+        H_bm = np.stack([M[:6, sl] for sl in self._limb_v])
+        com_base = R_T @ (pin.centerOfMass(model, data, q, False) - base.translation)
+        return Dynamics(J_m=J_m, J_b=J_b, H_b=H_b, H_bm=H_bm, com_base_m=com_base,
+                        manipulability=np.abs(_det3(J_m)))
+
+    # ------------------------------------------------------------------ closed-form kinematics
+    def limb_fk(self, limb: str, joints_rad: np.ndarray) -> np.ndarray:
+        """Foot positions in the base frame for one limb's joint angles, closed form.
+
+        ``joints_rad`` is (3,) or (N, 3); the result is (3,) or (N, 3). Agrees with Pinocchio's FK.
+        """
+        g = self.limb_geometry[self.limb_index(limb)]
+        th = np.atleast_2d(np.asarray(joints_rad, dtype=float))
+        t1, t2, t3 = th[:, 0], th[:, 1], th[:, 2]
+        r = g.coxa_m[0] + g.femur_m * np.cos(t2) + g.tibia_m * np.cos(t2 + t3)
+        z = g.coxa_m[2] + g.femur_m * np.sin(t2) + g.tibia_m * np.sin(t2 + t3)
+        c1, s1 = np.cos(t1), np.sin(t1)
+        x_h = c1 * r - s1 * g.coxa_m[1]
+        y_h = s1 * r + c1 * g.coxa_m[1]
+        cy, sy = np.cos(g.hip_yaw_rad), np.sin(g.hip_yaw_rad)
+        p = np.stack([g.hip_m[0] + cy * x_h - sy * y_h, g.hip_m[1] + sy * x_h + cy * y_h, g.hip_m[2] + z], axis=1)
+        return p[0] if np.ndim(joints_rad) == 1 else p
+
+    def _solve_raw(self, g: LimbGeometry, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-form angles (N, 3), and whether each point is within reach.
+
+        Of the two yaw solutions, the one with the foot outward of the yaw axis (the nominal stance's)
+        is taken unless only the other (foot folded back past the yaw axis) is within the joint limits.
+        The knee always folds down (knee <= 0). For an unreachable point the angles are those of the
+        nearest point on the reach boundary.
+        """
+        cy, sy = np.cos(g.hip_yaw_rad), np.sin(g.hip_yaw_rad)
+        dx, dy = P[:, 0] - g.hip_m[0], P[:, 1] - g.hip_m[1]
+        x_h = cy * dx + sy * dy
+        y_h = -sy * dx + cy * dy
+        rho = np.hypot(x_h, y_h)
+        a_y = g.coxa_m[1]
+        reach = rho > abs(a_y) + 1e-9
+        beta = np.arcsin(np.clip(a_y / np.maximum(rho, _EPS), -1.0, 1.0))
+        phi = np.arctan2(y_h, x_h)
+        z = P[:, 2] - g.hip_m[2] - g.coxa_m[2]
+        out, reach_out = _planar_branch(g, _wrap(phi - beta), rho * np.cos(beta) - g.coxa_m[0], z)
+        lo, hi = g.lower_rad - 1e-12, g.upper_rad + 1e-12
+        out_ok = reach_out & np.all((out >= lo) & (out <= hi), axis=1)
+        if out_ok.all():
+            return out, reach & reach_out
+        k = np.flatnonzero(~out_ok)  # try the folded-back branch only where the outward one fails
+        back, reach_back = _planar_branch(g, _wrap(phi[k] - np.pi + beta[k]),
+                                          -rho[k] * np.cos(beta[k]) - g.coxa_m[0], z[k])
+        use = reach_back & np.all((back >= lo) & (back <= hi), axis=1)
+        out[k[use]] = back[use]
+        reach_out[k[use]] = True
+        return out, reach & reach_out
+
+    def limb_ik_batch(self, limb: str, feet_base_m: np.ndarray, margin_rad: float = 0.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """Vectorised closed-form IK of one limb: (N, 3) foot positions in the base frame -> (N, 3) angles.
+
+        Picks the branch of the nominal stance (coxa pointing outward, knee folded down: knee <= 0).
+        Returns ``(angles, feasible)``: where the point is unreachable the angles are those of the
+        nearest point on the reach boundary, and where a joint is outside its limits (shrunk by
+        ``margin_rad``) the angles are clipped to the limits; ``feasible`` is False for both.
+        Never raises, so an optimizer can score infeasible samples.
+        """
+        g = self.limb_geometry[self.limb_index(limb)]
+        angles, reach = self._solve_raw(g, np.atleast_2d(np.asarray(feet_base_m, dtype=float)))
+        lo, hi = g.lower_rad + margin_rad, g.upper_rad - margin_rad
+        within = np.all((angles >= lo - 1e-12) & (angles <= hi + 1e-12), axis=1)
+        return np.clip(angles, lo, hi), reach & within
+
+    def limb_ik(self, limb: str, foot_base_m: np.ndarray, *, margin_rad: float = 0.0,
+                nearest: bool = False) -> np.ndarray:
+        """Closed-form IK of one limb: foot position (3,) in the base frame -> (yaw, pitch, knee) rad.
+
+        Raises UnreachableError or JointLimitError naming the limb, the point and the joint, unless
+        ``nearest=True``, which returns the angles of the nearest feasible posture instead
+        (reach boundary, then joint limits by clipping; :meth:`limb_fk` of the result gives that point).
+        """
+        p = np.asarray(foot_base_m, dtype=float).reshape(3)
+        if not np.all(np.isfinite(p)):
+            raise UnreachableError(f"{limb}: foot target {p.tolist()} is not finite")
+        angles, feasible = self.limb_ik_batch(limb, p[None, :], margin_rad)
+        if feasible[0] or nearest:
+            return angles[0]
+        g = self.limb_geometry[self.limb_index(limb)]
+        raw, reach = self._solve_raw(g, p[None, :])
+        where = f"{limb}: foot target {np.round(p, 4).tolist()} m (base frame)"
+        if not reach[0]:
+            raise UnreachableError(f"{where} is out of reach")
+        lo, hi = g.lower_rad + margin_rad, g.upper_rad - margin_rad
+        bad = [f"{limb}_{role}={np.degrees(a):.1f} deg outside [{np.degrees(l):.1f}, {np.degrees(h):.1f}]"
+               for role, a, l, h in zip(JOINT_ROLES, raw[0], lo, hi) if a < l - 1e-12 or a > h + 1e-12]
+        raise JointLimitError(f"{where} needs {', '.join(bad)}")
+
+    def ik(self, feet_base_m: np.ndarray, *, margin_rad: float = 0.0) -> np.ndarray:
+        """12 joint angles putting the four feet at (4, 3) base-frame positions; raises KinematicsError."""
+        P = np.asarray(feet_base_m, dtype=float).reshape(4, 3)
+        return np.concatenate([self.limb_ik(l, P[i], margin_rad=margin_rad) for i, l in enumerate(LIMBS)])
+
+    def nominal_feet_base(self, foot_x_m: float, foot_y_m: float, height_m: float) -> np.ndarray:
+        """(4, 3) feet of the nominal stance: at (+-x, +-y) from the base centre, ``height_m`` below it."""
+        signs = {"lf": (1, 1), "lh": (-1, 1), "rh": (-1, -1), "rf": (1, -1)}
+        return np.array([[signs[l][0] * foot_x_m, signs[l][1] * foot_y_m, -height_m] for l in LIMBS])
+
+
+def _det3(A: np.ndarray) -> np.ndarray:
+    """Determinants of a stack of 3x3 matrices (faster than np.linalg.det for small stacks)."""
+    return (A[..., 0, 0] * (A[..., 1, 1] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 1])
+            - A[..., 0, 1] * (A[..., 1, 0] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 0])
+            + A[..., 0, 2] * (A[..., 1, 0] * A[..., 2, 1] - A[..., 1, 1] * A[..., 2, 0]))
+
+
+def _planar_branch(g: LimbGeometry, t1: np.ndarray, r: np.ndarray, z: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Pitch and knee (knee folded down) for a foot at (r, z) in the limb plane; and reachability."""
+    L2, L3 = g.femur_m, g.tibia_m
+    c3 = (r * r + z * z - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
+    reach = (c3 >= -1.0 - 1e-12) & (c3 <= 1.0 + 1e-12)
+    t3 = -np.arccos(np.clip(c3, -1.0, 1.0))
+    t2 = _wrap(np.arctan2(z, r) - np.arctan2(L3 * np.sin(t3), L2 + L3 * np.cos(t3)))
+    return np.stack([t1, t2, t3], axis=1), reach
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles into [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _axis_matches(shortname: str, axis: tuple[int, int, int]) -> bool:
+    """Pinocchio names revolute joints by axis: JointModelRZ, or JointModelRevoluteUnaligned for -y."""
+    if axis == (0, 0, 1):
+        return shortname == "JointModelRZ"
+    return shortname in ("JointModelRevoluteUnaligned", "JointModelRY")
