@@ -25,3 +25,7 @@ class UnreachableError(KinematicsError):
 
 class JointLimitError(KinematicsError):
     """The foot target is reachable only with a joint outside its limits."""
+
+
+class PlanningError(AstroclimbError):
+    """No feasible plan: the foothold is out of reach, the swing leaves the joint limits, ..."""

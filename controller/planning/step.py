@@ -1,0 +1,92 @@
+"""What planning hands the runtime: one step, time-parameterised, sampled by time.
+
+A step is: the swing of one limb (its gripper already released; the foot leaves at t = 0 and lands
+at the end), during which the base may move (momentum distribution), then the base move of the
+support phase with every gripper holding. Both phases are joint-space setpoints at a fixed period,
+with the base pose they imply, so the runtime only samples and the telemetry can show the plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StanceState:
+    """Where the robot is, or is planned to be, at a step boundary (world frame)."""
+
+    base_pos_m: np.ndarray  # (3,)
+    base_quat_xyzw: np.ndarray  # (4,)
+    joints_rad: np.ndarray  # (12,)
+    feet_world_m: np.ndarray  # (4, 3) limb order LF, LH, RH, RF
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Joint setpoints every ``dt_s`` from t = 0, and the base pose they imply (predicted)."""
+
+    dt_s: float
+    joints_rad: np.ndarray  # (K, 12)
+    joint_vel_rad_s: np.ndarray  # (K, 12)
+    base_pos_m: np.ndarray  # (K, 3)
+    base_quat_xyzw: np.ndarray  # (K, 4)
+
+    @property
+    def duration_s(self) -> float:
+        return (len(self.joints_rad) - 1) * self.dt_s
+
+    def sample_into(self, t_s: float, joints_out: np.ndarray, vel_out: np.ndarray) -> None:
+        """Linear interpolation at t (clamped to the ends), written into preallocated (12,) arrays.
+
+        Allocation-free on purpose: the control loop calls this every cycle.
+        """
+        k_f = min(max(t_s / self.dt_s, 0.0), len(self.joints_rad) - 1.0)
+        k = min(int(k_f), len(self.joints_rad) - 2)
+        w = k_f - k
+        np.multiply(self.joints_rad[k], 1.0 - w, out=joints_out)
+        joints_out += w * self.joints_rad[k + 1]
+        np.multiply(self.joint_vel_rad_s[k], 1.0 - w, out=vel_out)
+        vel_out += w * self.joint_vel_rad_s[k + 1]
+
+
+@dataclass(frozen=True)
+class PlanFigures:
+    """What the planner predicts about a step (for the summary, the benchmark and telemetry)."""
+
+    max_dlin_n: float  # max |dL_lin/dt| over the swing, N
+    max_dang_nm: float  # max |dL_ang/dt| over the swing, N m
+    swing_height_m: float  # highest point of the swing foot above the straight start-end line
+    min_gia_margin: float  # predicted, m/s^2
+    alpha: np.ndarray = field(default_factory=lambda: np.zeros(0))  # momentum distribution factor per swing sample
+    lrst_time_s: float = 0.0  # time spent optimizing the swing
+    plan_time_s: float = 0.0  # time spent planning the whole step
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    """One step of the gait, ready to execute."""
+
+    limb: str
+    start: StanceState
+    swing: Trajectory
+    base_move: Trajectory
+    end: StanceState
+    foothold_world_m: np.ndarray  # (3,)
+    swing_path_world_m: np.ndarray  # (K, 3) the swing foot's planned path
+    plane_point_m: np.ndarray  # (3,) regression plane of the contacts after the step
+    plane_normal: np.ndarray  # (3,)
+    collision_lift_m: float  # extra base height added by the collision rule (0 if none)
+    figures: PlanFigures
+
+
+class StepPlanner(Protocol):
+    """Plans one step from a stance; RAMP and the paper's baseline both implement it."""
+
+    name: str
+
+    def plan(self, start: StanceState, limb: str) -> StepPlan:
+        """The step that swings ``limb`` from ``start``; raises PlanningError if none is feasible."""
+        ...
