@@ -33,15 +33,18 @@ class Trajectory:
     joint_vel_rad_s: np.ndarray  # (K, 12)
     base_pos_m: np.ndarray  # (K, 3)
     base_quat_xyzw: np.ndarray  # (K, 4)
+    joint_acc_rad_s2: np.ndarray | None = None  # (K, 12); None: differenced from the velocities
 
     @property
     def duration_s(self) -> float:
         return (len(self.joints_rad) - 1) * self.dt_s
 
-    def sample_into(self, t_s: float, joints_out: np.ndarray, vel_out: np.ndarray) -> None:
+    def sample_into(self, t_s: float, joints_out: np.ndarray, vel_out: np.ndarray,
+                    acc_out: np.ndarray | None = None) -> None:
         """Linear interpolation at t (clamped to the ends), written into preallocated (12,) arrays.
 
-        Allocation-free on purpose: the control loop calls this every cycle.
+        Allocation-free on purpose: the control loop calls this every cycle. The acceleration matters:
+        an online smoother told to reach a moving target with zero acceleration lags and overshoots.
         """
         k_f = min(max(t_s / self.dt_s, 0.0), len(self.joints_rad) - 1.0)
         k = min(int(k_f), len(self.joints_rad) - 2)
@@ -50,6 +53,13 @@ class Trajectory:
         joints_out += w * self.joints_rad[k + 1]
         np.multiply(self.joint_vel_rad_s[k], 1.0 - w, out=vel_out)
         vel_out += w * self.joint_vel_rad_s[k + 1]
+        if acc_out is not None:
+            if self.joint_acc_rad_s2 is not None:
+                np.multiply(self.joint_acc_rad_s2[k], 1.0 - w, out=acc_out)
+                acc_out += w * self.joint_acc_rad_s2[k + 1]
+            else:
+                np.subtract(self.joint_vel_rad_s[k + 1], self.joint_vel_rad_s[k], out=acc_out)
+                acc_out /= self.dt_s
 
 
 @dataclass(frozen=True)

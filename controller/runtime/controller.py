@@ -1,0 +1,208 @@
+"""Controller.update(state) -> Command: gait + plans + smoothing + monitor + safety, once per cycle.
+
+The controller is backend-agnostic: it sees only `RobotState` and produces only `Command`. Plans are
+made ahead by a `PlannerWorker`; the controller samples them, passes the setpoint through Ruckig, then
+through the command guard (limits, rate limit, NaN), so what reaches the motors is always jerk-limited,
+inside the limits, and finite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.backend import Command, GripperCommand, GripperState, RobotState
+from controller.planning.step import StanceState, StepPlan, Trajectory
+from controller.runtime.gait import GaitInputs, GaitStateMachine, GaitTimeouts, Phase, TERMINAL
+from controller.runtime.monitor import MonitorLimits, Reaction, ReactionMonitor
+from controller.runtime.planner_worker import PlannerWorker
+from controller.runtime.safety import CommandGuard, ReadWatchdog, SafetyLimits, StopRequests
+from controller.runtime.smoothing import JointSmoother, SmoothingError, SmoothingLimits
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Everything the controller needs, already validated (built from the config by the CLI)."""
+
+    period_s: float
+    limbs: tuple[str, ...]
+    order: tuple[str, ...]
+    steps_total: int
+    lower_rad: np.ndarray  # joint limits shrunk by the margin
+    upper_rad: np.ndarray
+    smoothing: SmoothingLimits
+    monitor: MonitorLimits
+    slow_factor: float
+    timeouts: GaitTimeouts
+    max_step_rad: float
+    max_missed_reads: int
+    init_joints_rad: np.ndarray  # stance INIT reaches when the robot does not already hold
+    init_tolerance_rad: float = 0.01
+    settle_s: float = 0.5  # time a terminal phase is held before the run counts as finished
+    torque_off_when_stopped: bool = False
+
+
+class Controller:
+    """One robot, one gait: call :meth:`update` once per control period."""
+
+    def __init__(self, params: ControllerParams, worker: PlannerWorker, initial: StanceState,
+                 stop: StopRequests | None = None) -> None:
+        self.p = params
+        self.worker = worker
+        self.initial = initial
+        self.stop = stop or StopRequests()
+        n = len(params.lower_rad)
+        self.machine = GaitStateMachine(params.order, params.limbs, params.steps_total, params.timeouts)
+        self.smoother = JointSmoother(n, params.period_s, params.smoothing)
+        self.guard = CommandGuard(SafetyLimits(params.lower_rad, params.upper_rad, params.max_step_rad,
+                                               params.max_missed_reads))
+        self.watchdog = ReadWatchdog(params.max_missed_reads)
+        self.monitor = ReactionMonitor(params.monitor, params.period_s)
+        self.plan: StepPlan | None = None  # the step being executed
+        self.next_plan: StepPlan | None = None
+        self.plan_errors: list[str] = []
+        self.tau_s = 0.0  # time along the current trajectory (slows with the monitor)
+        self.time_scale = 1.0
+        self.t_s = 0.0
+        self.cycles = 0
+        self._target = np.zeros(n)
+        self._target_vel = np.zeros(n)
+        self._target_acc = np.zeros(n)
+        self._started = False
+        self._init_closed = False
+        self._grippers_out = [GripperCommand.KEEP] * len(params.limbs)
+
+    # ------------------------------------------------------------------ the cycle
+    @property
+    def phase(self) -> Phase:
+        return self.machine.phase
+
+    @property
+    def finished(self) -> bool:
+        m = self.machine
+        return m.phase in TERMINAL and self.t_s - m.since_s >= self.p.settle_s
+
+    def update(self, state: RobotState) -> Command:
+        t = state.t_s
+        dt = self.p.period_s
+        self.t_s = t
+        self.cycles += 1
+        if not self._started:
+            self._start(state)
+        tripped = self.watchdog.update(state)
+        fatal = next((f"{f.device}: {f.kind}: {f.message}" for f in state.faults if f.fatal), "")
+        level = self.monitor.update(t, state.imu) if state.valid else self.monitor.level
+        self.time_scale = self.p.slow_factor if level >= Reaction.SLOW else 1.0
+        self._fetch_next_plan()
+        phase = self.machine.phase
+        if phase in (Phase.SWING, Phase.BASE_MOVE):
+            self.tau_s += dt * self.time_scale
+        traj = self._trajectory(phase)
+        inputs = GaitInputs(
+            t_s=t, grippers=state.grippers,
+            init_reached=self._init_reached(state) if phase is Phase.INIT else False,
+            plan_ready=self.next_plan is not None,
+            trajectory_done=traj is not None and self.tau_s >= traj.duration_s - 1e-9,
+            estop=self.stop.emergency.is_set(), fatal_fault=fatal, watchdog_tripped=tripped,
+            stop_requested=self.stop.reason if self.stop.controlled.is_set() else "",
+            monitor_stop=level >= Reaction.STOP)
+        if phase is Phase.WAIT and self.plan_errors and self.next_plan is None:
+            self.machine.go(t, Phase.HOLD, f"no plan for step {self.machine.step}: {self.plan_errors[-1]}")
+        new_phase = self.machine.tick(inputs)
+        if new_phase is not phase:
+            self._enter(new_phase, phase)
+        self._grippers_out[:] = self.machine.gripper_commands
+        if new_phase is Phase.INIT and inputs.init_reached and not self._init_closed:
+            self._init_closed = True
+            for i, s in enumerate(state.grippers):
+                if s is not GripperState.HOLDING:
+                    self._grippers_out[i] = GripperCommand.CLOSE
+        self._set_target(new_phase)
+        if new_phase is Phase.ESTOP:
+            self.smoother.reset(state.joint_pos_rad)
+            self.guard.reset(state.joint_pos_rad)
+            return Command(self.guard.last_rad.copy(), None, tuple(self._grippers_out), torque_on=False)
+        try:
+            smoothed = self.smoother.update(self._target, self._target_vel, self._target_acc)
+        except SmoothingError as exc:
+            self.machine.go(t, Phase.HOLD, f"smoothing failed: {exc}")
+            self.smoother.reset(self.guard.last_rad)
+            smoothed = self.smoother.position_rad
+        joints = self.guard.safe(smoothed)
+        torque = not (self.p.torque_off_when_stopped and self.finished and self.stop.controlled.is_set())
+        return Command(joints.copy(), self.smoother.velocity_rad_s.copy(), tuple(self._grippers_out), torque_on=torque)
+
+    # ------------------------------------------------------------------ helpers
+    def _start(self, state: RobotState) -> None:
+        self._started = True
+        measured = np.asarray(state.joint_pos_rad, dtype=float)
+        self.smoother.reset(measured)
+        self.guard.reset(measured)
+        holding = all(s is GripperState.HOLDING for s in state.grippers)
+        # a robot that already holds keeps its stance: moving the joints would drag the feet
+        self._init_target = measured.copy() if holding else np.asarray(self.p.init_joints_rad, dtype=float)
+        self._target[:] = np.clip(self._init_target, self.p.lower_rad, self.p.upper_rad)
+        if self.p.steps_total > 0:
+            self.worker.request(0, self.initial, self.machine.limb)
+
+    def _init_reached(self, state: RobotState) -> bool:
+        return bool(np.max(np.abs(self.smoother.position_rad - self._target)) < self.p.init_tolerance_rad
+                    and np.max(np.abs(self.smoother.velocity_rad_s)) < 1e-3)
+
+    def _fetch_next_plan(self) -> None:
+        if self.next_plan is not None or self.machine.phase in TERMINAL:
+            return
+        step = self.machine.step if self.machine.phase in (Phase.INIT, Phase.WAIT) else self.machine.step + 1
+        if step >= self.p.steps_total:
+            return
+        if self.machine.phase not in (Phase.INIT, Phase.WAIT, Phase.BASE_MOVE):
+            return  # the next plan is only needed at the end of the base move; don't block earlier
+        outcome = self.worker.poll(step)
+        if outcome is None:
+            return
+        self.worker.discard(step)
+        if outcome.plan is None:
+            self.plan_errors.append(outcome.error)
+        else:
+            self.next_plan = outcome.plan
+
+    def _trajectory(self, phase: Phase) -> Trajectory | None:
+        if self.plan is None:
+            return None
+        if phase is Phase.SWING:
+            return self.plan.swing
+        if phase is Phase.BASE_MOVE:
+            return self.plan.base_move
+        return None
+
+    def _enter(self, new: Phase, old: Phase) -> None:
+        if new is Phase.RELEASE and self.next_plan is not None:
+            self.plan, self.next_plan = self.next_plan, None
+            nxt = self.machine.step + 1
+            if nxt < self.p.steps_total:
+                self.worker.request(nxt, self.plan.end, self.p.order[nxt % len(self.p.order)])
+        if new in (Phase.SWING, Phase.BASE_MOVE):
+            self.tau_s = 0.0
+        if new in TERMINAL or new is Phase.WAIT:
+            # freeze where the smoothed command is: Ruckig brings the joints to rest, jerk-limited
+            self._target[:] = self.smoother.position_rad
+
+    def _set_target(self, phase: Phase) -> None:
+        traj = self._trajectory(phase)
+        if traj is not None:
+            traj.sample_into(min(self.tau_s, traj.duration_s), self._target, self._target_vel, self._target_acc)
+            self._target_vel *= self.time_scale
+            self._target_acc *= self.time_scale * self.time_scale
+            if self.tau_s >= traj.duration_s:
+                self._target_vel[:] = 0.0
+                self._target_acc[:] = 0.0
+            return
+        self._target_vel[:] = 0.0
+        self._target_acc[:] = 0.0
+        if phase is Phase.INIT:
+            return
+        if phase is Phase.GRASP and self.plan is not None:
+            self._target[:] = self.plan.swing.joints_rad[-1]
+        elif phase is Phase.RELEASE and self.plan is not None:
+            self._target[:] = self.plan.swing.joints_rad[0]

@@ -1,0 +1,226 @@
+"""The gait state machine: which phase the robot is in, since when, and why it changed.
+
+Per step: RELEASE (open the swing gripper, wait until it reports open) -> SWING (follow the plan) ->
+GRASP (close, wait for a confirmed hold; retry by the config's rule) -> BASE_MOVE (all grippers
+holding) -> the next limb. Around it: INIT (torque on, grippers closed, reach the stance), WAIT (the
+next plan is late: hold the stance until it comes), HOLD (keep position, grippers closed), FAULT,
+ESTOP, DONE. Time is passed in; the machine reads no clock, so a test drives it cycle by cycle.
+
+A controlled stop never leaves a foot in the air on purpose: during RELEASE the gripper closes again,
+during SWING the step is finished and grasped, then the robot holds.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from controller.backend import GripperCommand, GripperState
+
+
+class Phase(enum.Enum):
+    INIT = "init"
+    WAIT = "wait"
+    RELEASE = "release"
+    SWING = "swing"
+    GRASP = "grasp"
+    BASE_MOVE = "base_move"
+    HOLD = "hold"
+    FAULT = "fault"
+    ESTOP = "estop"
+    DONE = "done"
+
+
+TERMINAL = (Phase.HOLD, Phase.FAULT, Phase.ESTOP, Phase.DONE)
+ALL_HOLDING = (Phase.INIT, Phase.WAIT, Phase.BASE_MOVE, Phase.HOLD, Phase.DONE)
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One phase change, logged with its cause."""
+
+    t_s: float
+    step: int
+    limb: str
+    source: Phase
+    target: Phase
+    cause: str
+
+
+@dataclass(frozen=True)
+class GaitTimeouts:
+    release_s: float
+    grasp_s: float
+    grasp_retries: int
+
+
+@dataclass
+class GaitInputs:
+    """What the machine needs to know this cycle (the controller fills it in)."""
+
+    t_s: float
+    grippers: tuple[GripperState, ...]
+    init_reached: bool = False  # INIT: the stance is reached
+    plan_ready: bool = False  # the next step's plan is available
+    trajectory_done: bool = False  # SWING / BASE_MOVE: the phase's trajectory has been followed to its end
+    estop: bool = False
+    fatal_fault: str = ""  # non-empty: a device can no longer be trusted
+    watchdog_tripped: bool = False
+    stop_requested: str = ""  # non-empty: a controlled stop was asked for (its reason)
+    monitor_stop: bool = False  # the IMU monitor asks to stop
+
+
+class GaitStateMachine:
+    """Phases of the periodic one-limb-at-a-time gait."""
+
+    def __init__(self, order: tuple[str, ...], limbs: tuple[str, ...], steps_total: int,
+                 timeouts: GaitTimeouts) -> None:
+        self.order = order
+        self.limbs = limbs
+        self.steps_total = steps_total
+        self.timeouts = timeouts
+        self.phase = Phase.INIT
+        self.since_s = 0.0
+        self.step = 0  # steps completed
+        self.transitions: list[Transition] = []
+        self.hold_reason = ""
+        self._retries_left = timeouts.grasp_retries
+        self._regrasp_opening = False
+        self._stopping = ""  # controlled stop pending until the feet are safe
+        self.gripper_commands: list[GripperCommand] = [GripperCommand.CLOSE] * len(limbs)
+
+    @property
+    def limb(self) -> str:
+        """The limb of the current (or next) step."""
+        return self.order[self.step % len(self.order)]
+
+    @property
+    def limb_index(self) -> int:
+        return self.limbs.index(self.limb)
+
+    def go(self, t_s: float, target: Phase, cause: str) -> None:
+        """Change phase (logged); no-op if already there."""
+        if target is self.phase:
+            return
+        self.transitions.append(Transition(t_s, self.step, self.limb, self.phase, target, cause))
+        self.phase = target
+        self.since_s = t_s
+        if target in (Phase.HOLD, Phase.FAULT, Phase.ESTOP):
+            self.hold_reason = cause
+
+    def tick(self, g: GaitInputs) -> Phase:
+        """Advance the machine by one cycle; returns the phase in force. Sets ``gripper_commands``."""
+        t = g.t_s
+        for i in range(len(self.gripper_commands)):
+            self.gripper_commands[i] = GripperCommand.KEEP
+        if g.estop and self.phase is not Phase.ESTOP:
+            self.go(t, Phase.ESTOP, "e-stop input")
+        if self.phase in TERMINAL:
+            return self.phase
+        if g.fatal_fault:
+            self.go(t, Phase.FAULT, g.fatal_fault)
+            return self.phase
+        if g.watchdog_tripped:
+            self._hold(t, "backend reads failing (watchdog)")
+            return self.phase
+        if g.monitor_stop:
+            self._hold(t, "IMU reaction monitor: stop level")
+            return self.phase
+        if g.stop_requested and not self._stopping:
+            self._stopping = f"controlled stop ({g.stop_requested})"
+            if self.phase in ALL_HOLDING:
+                self._hold(t, self._stopping)
+                return self.phase
+            if self.phase is Phase.RELEASE:  # the foot never left: close it again, then hold
+                self.go(t, Phase.GRASP, f"{self._stopping}: cancel release of {self.limb}")
+                self._start_grasp()
+                return self.phase
+        getattr(self, f"_tick_{self.phase.value}")(g)
+        return self.phase
+
+    # ------------------------------------------------------------------ per phase
+    def _tick_init(self, g: GaitInputs) -> None:
+        if g.init_reached and all(s is GripperState.HOLDING for s in g.grippers):
+            self._next_step(g, "stance reached, all grippers holding")
+        elif g.t_s - self.since_s > self.timeouts.grasp_s + 30.0:
+            self._hold(g.t_s, "INIT: stance or grasps not reached in time")
+
+    def _tick_wait(self, g: GaitInputs) -> None:
+        if g.plan_ready:
+            self._release(g.t_s, f"plan for step {self.step} ready")
+
+    def _tick_release(self, g: GaitInputs) -> None:
+        state = g.grippers[self.limb_index]
+        if state is GripperState.OPEN:
+            self.go(g.t_s, Phase.SWING, f"gripper {self.limb} open")
+        elif state is GripperState.FAULT or g.t_s - self.since_s > self.timeouts.release_s:
+            why = "reports a fault" if state is GripperState.FAULT else f"not open after {self.timeouts.release_s:g} s"
+            self._stopping = f"release failed: gripper {self.limb} {why}"
+            self.go(g.t_s, Phase.GRASP, self._stopping)
+            self._start_grasp()
+
+    def _tick_swing(self, g: GaitInputs) -> None:
+        if g.trajectory_done:
+            self.go(g.t_s, Phase.GRASP, f"{self.limb} swing finished")
+            self._start_grasp()
+
+    def _tick_grasp(self, g: GaitInputs) -> None:
+        i = self.limb_index
+        state = g.grippers[i]
+        if self._regrasp_opening:
+            if state is GripperState.OPEN:
+                self._regrasp_opening = False
+                self.since_s = g.t_s
+                self.gripper_commands[i] = GripperCommand.CLOSE
+            elif g.t_s - self.since_s > self.timeouts.release_s:
+                self._hold(g.t_s, f"gripper {self.limb} did not open for a new grasp")
+            return
+        if state is GripperState.HOLDING:
+            if self._stopping:
+                self._hold(g.t_s, f"{self._stopping}; {self.limb} grasped")
+            else:
+                self.go(g.t_s, Phase.BASE_MOVE, f"gripper {self.limb} holding")
+            return
+        failed = state in (GripperState.EMPTY, GripperState.FAULT) or g.t_s - self.since_s > self.timeouts.grasp_s
+        if not failed:
+            return
+        why = {GripperState.EMPTY: "closed on nothing", GripperState.FAULT: "reports a fault"}.get(
+            state, f"no grasp after {self.timeouts.grasp_s:g} s")
+        if self._retries_left > 0 and state is not GripperState.FAULT:
+            self._retries_left -= 1
+            self.transitions.append(Transition(g.t_s, self.step, self.limb, Phase.GRASP, Phase.GRASP,
+                                               f"gripper {self.limb} {why}: retry"))
+            self._regrasp_opening = True
+            self.since_s = g.t_s
+            self.gripper_commands[i] = GripperCommand.OPEN
+        else:
+            self._hold(g.t_s, f"gripper {self.limb} {why}; no retries left")
+
+    def _tick_base_move(self, g: GaitInputs) -> None:
+        if g.trajectory_done:
+            self.step += 1
+            if self.step >= self.steps_total:
+                self.go(g.t_s, Phase.DONE, f"{self.steps_total} steps completed")
+            else:
+                self._next_step(g, "base move finished")
+
+    # ------------------------------------------------------------------ helpers
+    def _next_step(self, g: GaitInputs, cause: str) -> None:
+        if g.plan_ready:
+            self._release(g.t_s, cause)
+        else:
+            self.go(g.t_s, Phase.WAIT, f"{cause}; plan for step {self.step} not ready: holding the stance")
+
+    def _release(self, t_s: float, cause: str) -> None:
+        self.go(t_s, Phase.RELEASE, cause)
+        self.gripper_commands[self.limb_index] = GripperCommand.OPEN
+
+    def _start_grasp(self) -> None:
+        self._retries_left = self.timeouts.grasp_retries
+        self._regrasp_opening = False
+        self.gripper_commands[self.limb_index] = GripperCommand.CLOSE
+
+    def _hold(self, t_s: float, cause: str) -> None:
+        self.go(t_s, Phase.HOLD, cause)
+        for i in range(len(self.gripper_commands)):
+            self.gripper_commands[i] = GripperCommand.CLOSE

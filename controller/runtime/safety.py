@@ -1,0 +1,116 @@
+"""Safety: nothing unsafe leaves the controller, and the robot holds when its inputs go bad.
+
+- Every joint command is finite, inside the joint limits shrunk by the margin, and within a per-cycle
+  step of the last command sent (a rate limit that also catches a jump in a plan).
+- A watchdog counts consecutive failed reads; past the limit the controller holds.
+- Fatal device faults put the controller in FAULT.
+- Stop requests (SIGINT/SIGTERM: a controlled stop) and the e-stop input are thread-safe flags the
+  loop polls; a signal handler only sets a flag.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from controller.backend import RobotState
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Joint box (already shrunk by the margin) and the command rate limit."""
+
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    max_step_rad: float
+    max_missed_reads: int
+
+
+class CommandGuard:
+    """Makes a joint command safe to send; keeps the last command sent."""
+
+    def __init__(self, limits: SafetyLimits) -> None:
+        self.limits = limits
+        self.last_rad: np.ndarray | None = None
+        self.rejected = 0  # commands replaced by a hold because they were not finite
+        self.clamped = 0  # commands moved into the limits or the rate limit
+        self._out = np.zeros(len(limits.lower_rad))
+
+    def reset(self, measured_rad: np.ndarray) -> None:
+        """Start from the measured position (clamped into the limits)."""
+        self.last_rad = np.clip(np.asarray(measured_rad, dtype=float), self.limits.lower_rad, self.limits.upper_rad)
+
+    def safe(self, joints_rad: np.ndarray) -> np.ndarray:
+        """The command to send for the wished ``joints_rad``: finite, in limits, rate limited.
+
+        A non-finite wish is refused whole: the last command is repeated (hold).
+        """
+        if self.last_rad is None:
+            raise RuntimeError("CommandGuard.reset() must be called with the measured position first")
+        wish = np.asarray(joints_rad, dtype=float)
+        lim = self.limits
+        if wish.shape != self.last_rad.shape or not np.all(np.isfinite(wish)):
+            self.rejected += 1
+            self._out[:] = self.last_rad
+            return self._out
+        np.clip(wish, lim.lower_rad, lim.upper_rad, out=self._out)
+        np.clip(self._out, self.last_rad - lim.max_step_rad, self.last_rad + lim.max_step_rad, out=self._out)
+        if not np.array_equal(self._out, wish):
+            self.clamped += 1
+        self.last_rad[:] = self._out
+        return self._out
+
+
+class ReadWatchdog:
+    """Counts consecutive failed reads; trips past the limit, and recovers on a good read."""
+
+    def __init__(self, max_missed_reads: int) -> None:
+        self.max_missed = max_missed_reads
+        self.missed = 0
+        self.total_missed = 0
+
+    def update(self, state: RobotState) -> bool:
+        """True when the watchdog has tripped (too many consecutive failed reads)."""
+        if state.valid and np.all(np.isfinite(state.joint_pos_rad)):
+            self.missed = 0
+            return False
+        self.missed += 1
+        self.total_missed += 1
+        return self.missed >= self.max_missed
+
+
+class StopRequests:
+    """Thread-safe stop inputs: a controlled stop (SIGINT/SIGTERM) and the emergency stop."""
+
+    def __init__(self) -> None:
+        self.controlled = threading.Event()
+        self.emergency = threading.Event()
+        self.reason = ""
+
+    def request_stop(self, reason: str) -> None:
+        self.reason = self.reason or reason
+        self.controlled.set()
+
+    def emergency_stop(self, reason: str) -> None:
+        self.reason = reason
+        self.emergency.set()
+
+    def install_signal_handlers(self) -> Callable[[], None]:
+        """SIGINT and SIGTERM ask for a controlled stop; returns a function that restores the old handlers."""
+        previous = {}
+
+        def handler(signum: int, _frame: object) -> None:
+            self.request_stop(signal.Signals(signum).name)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, handler)
+
+        def restore() -> None:
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+
+        return restore

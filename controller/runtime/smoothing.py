@@ -1,0 +1,131 @@
+"""Jerk-limited smoothing of joint setpoints with Ruckig, plus the checks Ruckig does not make.
+
+Ruckig (community edition) does not check list lengths or NaN, and ignores position limits; a bad
+input can raise from inside it. So every target is validated and clamped to the joint limits first,
+and every output is checked again before the caller may send it to a motor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
+
+from controller.errors import AstroclimbError
+
+
+class SmoothingError(AstroclimbError):
+    """A setpoint could not be smoothed (bad input, or Ruckig failed): the caller must hold."""
+
+
+@dataclass(frozen=True)
+class SmoothingLimits:
+    """Per-joint kinematic limits (all joints share them) and the position box to stay in."""
+
+    max_velocity_rad_s: float
+    max_acceleration_rad_s2: float
+    max_jerk_rad_s3: float
+    lower_rad: np.ndarray  # (n,) already shrunk by the safety margin
+    upper_rad: np.ndarray
+
+
+class JointSmoother:
+    """Online jerk-limited tracking of a moving joint target, one control period per :meth:`update`."""
+
+    def __init__(self, n_joints: int, period_s: float, limits: SmoothingLimits) -> None:
+        if not (np.isfinite(period_s) and period_s > 0):
+            raise SmoothingError(f"control period must be > 0 s, got {period_s}")
+        for name in ("max_velocity_rad_s", "max_acceleration_rad_s2", "max_jerk_rad_s3"):
+            value = getattr(limits, name)
+            if not (np.isfinite(value) and value > 0):
+                raise SmoothingError(f"smoothing limit {name} must be > 0, got {value}")
+        if np.shape(limits.lower_rad) != (n_joints,) or np.shape(limits.upper_rad) != (n_joints,) \
+                or np.any(limits.lower_rad >= limits.upper_rad):
+            raise SmoothingError("smoothing position limits must be (n,) arrays with lower < upper")
+        self.n = n_joints
+        self.limits = limits
+        self._otg = Ruckig(n_joints, period_s)
+        self._inp = InputParameter(n_joints)
+        self._out = OutputParameter(n_joints)
+        self._inp.synchronization = Synchronization.No  # each joint tracks its own target as fast as allowed
+        self._inp.max_velocity = [limits.max_velocity_rad_s] * n_joints
+        self._inp.max_acceleration = [limits.max_acceleration_rad_s2] * n_joints
+        self._inp.max_jerk = [limits.max_jerk_rad_s3] * n_joints
+        self.position_rad = np.zeros(n_joints)
+        self.velocity_rad_s = np.zeros(n_joints)
+        self.acceleration_rad_s2 = np.zeros(n_joints)
+        self._target = np.zeros(n_joints)
+        self._target_vel = np.zeros(n_joints)
+        self._target_acc = np.zeros(n_joints)
+
+    def reset(self, position_rad: np.ndarray, velocity_rad_s: np.ndarray | None = None) -> None:
+        """Start from a measured state (at rest unless a velocity is given); position clamped to the limits."""
+        pos = self._checked(position_rad, "reset position")
+        vel = np.zeros(self.n) if velocity_rad_s is None else self._checked(velocity_rad_s, "reset velocity")
+        np.clip(pos, self.limits.lower_rad, self.limits.upper_rad, out=self.position_rad)
+        vmax = self.limits.max_velocity_rad_s
+        np.clip(vel, -vmax, vmax, out=self.velocity_rad_s)
+        self.acceleration_rad_s2[:] = 0.0
+        self._inp.current_position = self.position_rad.tolist()
+        self._inp.current_velocity = self.velocity_rad_s.tolist()
+        self._inp.current_acceleration = [0.0] * self.n
+
+    def update(self, target_rad: np.ndarray, target_vel_rad_s: np.ndarray | None = None,
+               target_acc_rad_s2: np.ndarray | None = None) -> np.ndarray:
+        """Advance one period toward the target; returns the new (smoothed, in-limits) position.
+
+        Give the target's velocity and acceleration when following a plan: Ruckig then tracks it to
+        ~1e-4 rad, while a moving target given with zero acceleration lags by a large fraction of its
+        motion. The target is clamped into the joint limits (and its velocity and acceleration to the
+        limits) before Ruckig sees it. Raises SmoothingError for the wrong length or NaN/inf.
+        """
+        target = self._checked(target_rad, "target position")
+        np.clip(target, self.limits.lower_rad, self.limits.upper_rad, out=self._target)
+        vmax = self.limits.max_velocity_rad_s
+        if target_vel_rad_s is None:
+            self._target_vel[:] = 0.0
+        else:
+            np.clip(self._checked(target_vel_rad_s, "target velocity"), -vmax, vmax, out=self._target_vel)
+        # no feed-forward velocity toward a limit the target is pinned at
+        self._target_vel[(self._target <= self.limits.lower_rad) & (self._target_vel < 0)] = 0.0
+        self._target_vel[(self._target >= self.limits.upper_rad) & (self._target_vel > 0)] = 0.0
+        amax = self.limits.max_acceleration_rad_s2
+        if target_acc_rad_s2 is None:
+            self._target_acc[:] = 0.0
+        else:
+            np.clip(self._checked(target_acc_rad_s2, "target acceleration"), -amax, amax, out=self._target_acc)
+        pinned = (self._target <= self.limits.lower_rad) | (self._target >= self.limits.upper_rad)
+        self._target_acc[pinned] = 0.0
+        # a target state must lie inside the limits with its acceleration ramped by the jerk limit:
+        # |v| + a^2 / (2 j) <= v_max (accelerating, it would pass v_max after the target; decelerating,
+        # it was above v_max just before it). Ruckig refuses such a target, so scale the acceleration down.
+        jmax = self.limits.max_jerk_rad_s3
+        headroom = np.sqrt(2.0 * jmax * np.maximum(vmax - np.abs(self._target_vel), 0.0)) * (1.0 - 1e-9)
+        np.clip(self._target_acc, -headroom, headroom, out=self._target_acc)
+        self._inp.target_position = self._target.tolist()
+        self._inp.target_velocity = self._target_vel.tolist()
+        self._inp.target_acceleration = self._target_acc.tolist()
+        try:
+            result = self._otg.update(self._inp, self._out)
+        except (RuckigError, RuntimeError, ValueError) as exc:  # ValueError: codes the enum lacks
+            raise SmoothingError(f"Ruckig rejected the target: {exc}") from exc
+        if result not in (Result.Working, Result.Finished):
+            raise SmoothingError(f"Ruckig failed with {result}")
+        new_pos = np.asarray(self._out.new_position)
+        if not np.all(np.isfinite(new_pos)):
+            raise SmoothingError("Ruckig produced a non-finite position")
+        np.clip(new_pos, self.limits.lower_rad, self.limits.upper_rad, out=self.position_rad)
+        self.velocity_rad_s[:] = self._out.new_velocity
+        self.acceleration_rad_s2[:] = self._out.new_acceleration
+        self._out.pass_to_input(self._inp)
+        return self.position_rad
+
+    def _checked(self, values: np.ndarray, what: str) -> np.ndarray:
+        arr = np.asarray(values, dtype=float)
+        if arr.shape != (self.n,):
+            raise SmoothingError(f"{what}: expected {self.n} values, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            bad = np.flatnonzero(~np.isfinite(arr)).tolist()
+            raise SmoothingError(f"{what}: non-finite value at joint index {bad}")
+        return arr

@@ -1,0 +1,218 @@
+"""The runtime against a kinematic fake backend: the gait runs, and every failure ends holding safely.
+
+Each scenario drives the full controller (state machine + worker + Ruckig + monitor + guards) one
+cycle at a time in lockstep; the final state must be a hold with every gripper closed and holding,
+and no command may ever leave the controller with NaN or outside the joint limits.
+"""
+
+import numpy as np
+import pytest
+
+from controller.backend import GripperCommand, GripperState
+from controller.config import load_config
+from controller.planning.step import StanceState
+from controller.runtime.controller import Controller
+from controller.runtime.gait import Phase
+from controller.runtime.loop import FixedRateLoop
+from controller.runtime.params import controller_params
+from controller.runtime.planner_worker import PlannerWorker
+from controller.runtime.safety import StopRequests
+
+from .fakes import FakeBackend, FakePlanner, Script, SlowPlanner
+
+RATE_HZ = 200.0
+DT = 1.0 / RATE_HZ
+
+
+def make(model, script=None, steps=4, planner=None, deterministic=True, holding=True, stop=None):
+    cfg = load_config()
+    params = controller_params(cfg, model, steps, rate_hz=RATE_HZ)
+    backend = FakeBackend(params.init_joints_rad, DT, script, holding=holding)
+    planner = planner or FakePlanner(DT)
+    worker = PlannerWorker(lambda: planner, deterministic=deterministic)
+    worker.start()
+    initial = StanceState(np.zeros(3), np.array([0, 0, 0, 1.0]), params.init_joints_rad.copy(), np.zeros((4, 3)))
+    ctrl = Controller(params, worker, initial, stop)
+    return ctrl, backend, worker, params
+
+
+def run(ctrl, backend, worker, seconds=20.0, on_cycle=None):
+    try:
+        FixedRateLoop(RATE_HZ, paced=False).run(backend, ctrl, max_cycles=int(seconds * RATE_HZ),
+                                                on_cycle=on_cycle)
+    finally:
+        worker.close()
+
+
+def assert_every_command_safe(backend, params):
+    for cmd in backend.commands:
+        assert np.all(np.isfinite(cmd.joint_pos_rad))
+        assert np.all(cmd.joint_pos_rad >= params.lower_rad - 1e-12)
+        assert np.all(cmd.joint_pos_rad <= params.upper_rad + 1e-12)
+    steps = np.diff(np.array([c.joint_pos_rad for c in backend.commands]), axis=0)
+    assert np.max(np.abs(steps)) <= params.max_step_rad + 1e-12
+
+
+def assert_holding_everything(ctrl, backend):
+    assert ctrl.phase is Phase.HOLD, ctrl.machine.transitions[-3:]
+    assert all(g is GripperState.HOLDING for g in backend.grippers), backend.grippers
+
+
+def causes(ctrl):
+    return [t.cause for t in ctrl.machine.transitions]
+
+
+def test_a_clean_walk_completes_every_step_in_the_configured_order(model):
+    ctrl, backend, worker, params = make(model, steps=4)
+    run(ctrl, backend, worker)
+    assert ctrl.phase is Phase.DONE and ctrl.machine.step == 4
+    swings = [t.limb for t in ctrl.machine.transitions if t.target is Phase.SWING]
+    assert swings == ["lh", "rh", "lf", "rf"]
+    assert all(g is GripperState.HOLDING for g in backend.grippers)
+    assert_every_command_safe(backend, params)
+
+
+def test_each_step_passes_release_swing_grasp_base_move(model):
+    ctrl, backend, worker, _ = make(model, steps=1)
+    run(ctrl, backend, worker)
+    phases = [t.target for t in ctrl.machine.transitions]
+    assert phases == [Phase.RELEASE, Phase.SWING, Phase.GRASP, Phase.BASE_MOVE, Phase.DONE]
+
+
+def test_the_next_step_is_planned_from_the_end_of_the_current_one(model):
+    planner = FakePlanner(DT)
+    ctrl, backend, worker, _ = make(model, steps=2, planner=planner)
+    run(ctrl, backend, worker)
+    assert len(planner.calls) == 2
+    np.testing.assert_allclose(planner.calls[1][1], planner.calls[0][1] + 0.01)
+
+
+def test_release_failure_recloses_the_gripper_and_holds(model):
+    ctrl, backend, worker, params = make(model, Script(release_stuck={"lh"}))
+    run(ctrl, backend, worker)
+    assert_holding_everything(ctrl, backend)
+    assert any("release failed: gripper lh not open" in c for c in causes(ctrl))
+    assert_every_command_safe(backend, params)
+
+
+def test_grasp_failure_retries_then_holds(model):
+    ctrl, backend, worker, params = make(model, Script(grasp_misses={"lh": 5}))
+    run(ctrl, backend, worker)
+    assert ctrl.phase is Phase.HOLD
+    assert any("closed on nothing: retry" in c for c in causes(ctrl))
+    assert "no retries left" in ctrl.machine.hold_reason
+    # the limb that missed stays closed (on nothing); all others hold
+    assert [g for i, g in enumerate(backend.grippers) if i != 1] == [GripperState.HOLDING] * 3
+    assert_every_command_safe(backend, params)
+
+
+def test_one_missed_grasp_is_retried_and_the_walk_goes_on(model):
+    ctrl, backend, worker, _ = make(model, Script(grasp_misses={"lh": 1}), steps=2)
+    run(ctrl, backend, worker)
+    assert ctrl.phase is Phase.DONE
+    assert any("closed on nothing: retry" in c for c in causes(ctrl))
+
+
+def test_a_late_plan_holds_the_stance_and_says_so(model):
+    planner = SlowPlanner(DT, delay_s=0.3)
+    ctrl, backend, worker, _ = make(model, steps=1, planner=planner, deterministic=False)
+    run(ctrl, backend, worker, seconds=0.5)  # lockstep runs far faster than the planner
+    assert ctrl.phase is Phase.WAIT
+    assert any("not ready: holding the stance" in c for c in causes(ctrl))
+    assert all(g is GripperState.HOLDING for g in backend.grippers)
+    held = np.array([c.joint_pos_rad for c in backend.commands])
+    assert np.max(np.abs(held - held[0])) < 1e-12
+
+
+def test_an_imu_spike_stops_the_gait_and_holds(model):
+    ctrl, backend, worker, params = make(model, Script(imu_spike=(0.3, 0.6, 5.0)))
+    run(ctrl, backend, worker)
+    assert ctrl.phase is Phase.HOLD
+    assert "IMU reaction monitor" in ctrl.machine.hold_reason
+    levels = [e.level.name for e in ctrl.monitor.events]
+    assert "STOP" in levels
+    assert_every_command_safe(backend, params)
+
+
+def test_a_moderate_imu_spike_slows_the_swing_without_stopping(model):
+    lim = load_config().monitor
+    spike = (lim.lin_slow_m_s2 + lim.lin_stop_m_s2) / 2
+    ctrl, backend, worker, _ = make(model, Script(imu_spike=(0.05, 2.0, spike)), steps=1)
+    scales = []
+    run(ctrl, backend, worker, on_cycle=lambda k, s, c: scales.append(ctrl.time_scale))
+    assert ctrl.phase is Phase.DONE
+    assert min(scales) == pytest.approx(lim.slow_factor)
+
+
+def test_failing_reads_trip_the_watchdog_and_hold(model):
+    ctrl, backend, worker, params = make(model, Script(reads_fail_from_s=0.35))
+    run(ctrl, backend, worker)
+    assert ctrl.phase is Phase.HOLD
+    assert "watchdog" in ctrl.machine.hold_reason
+    assert ctrl.watchdog.missed >= params.max_missed_reads
+    assert_every_command_safe(backend, params)
+
+
+def test_a_fatal_device_fault_puts_the_controller_in_fault(model):
+    ctrl, backend, worker, params = make(model, Script(fatal_fault_at_s=0.3))
+    run(ctrl, backend, worker)
+    assert ctrl.phase is Phase.FAULT
+    assert "lf_knee" in ctrl.machine.hold_reason
+    assert_every_command_safe(backend, params)
+
+
+def test_a_controlled_stop_mid_swing_finishes_the_step_and_holds(model):
+    stop = StopRequests()
+    ctrl, backend, worker, params = make(model, steps=4, stop=stop)
+
+    def on_cycle(k, state, cmd):
+        if ctrl.phase is Phase.SWING and not stop.controlled.is_set():
+            stop.request_stop("SIGINT")
+
+    run(ctrl, backend, worker, on_cycle=on_cycle)
+    assert_holding_everything(ctrl, backend)
+    assert "controlled stop (SIGINT)" in ctrl.machine.hold_reason
+    assert ctrl.machine.step == 0  # the step was grasped, not continued into the base move
+    assert_every_command_safe(backend, params)
+
+
+def test_sigint_sets_a_controlled_stop(model):
+    import os
+    import signal
+    stop = StopRequests()
+    restore = stop.install_signal_handlers()
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+    finally:
+        restore()
+    assert stop.controlled.is_set() and stop.reason == "SIGINT"
+
+
+def test_the_e_stop_turns_torque_off_and_keeps_grippers_closed(model):
+    stop = StopRequests()
+    ctrl, backend, worker, _ = make(model, steps=4, stop=stop)
+
+    def on_cycle(k, state, cmd):
+        if k == 40:
+            stop.emergency_stop("button")
+
+    run(ctrl, backend, worker, on_cycle=on_cycle)
+    assert ctrl.phase is Phase.ESTOP
+    assert backend.commands[-1].torque_on is False
+    assert all(g is not GripperCommand.OPEN for c in backend.commands[41:] for g in c.grippers)
+
+
+@pytest.mark.parametrize("poison", ["nan", "limits"])
+def test_a_broken_plan_never_reaches_the_motors(model, poison):
+    ctrl, backend, worker, params = make(model, steps=2, planner=FakePlanner(DT, poison=poison))
+    run(ctrl, backend, worker)
+    assert_every_command_safe(backend, params)
+
+
+def test_a_robot_not_yet_holding_reaches_the_stance_then_closes_its_grippers(model):
+    ctrl, backend, worker, params = make(model, steps=1, holding=False)
+    backend.joints = params.init_joints_rad + 0.2  # somewhere else
+    run(ctrl, backend, worker)
+    assert ctrl.phase is Phase.DONE
+    first_close = next(k for k, c in enumerate(backend.commands) if GripperCommand.CLOSE in c.grippers)
+    np.testing.assert_allclose(backend.commands[first_close].joint_pos_rad, params.init_joints_rad, atol=0.011)
