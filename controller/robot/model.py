@@ -271,24 +271,26 @@ class RobotModel:
         dx, dy = P[:, 0] - g.hip_m[0], P[:, 1] - g.hip_m[1]
         x_h = cy * dx + sy * dy
         y_h = -sy * dx + cy * dy
-        rho = np.hypot(x_h, y_h)
+        rho = np.sqrt(x_h * x_h + y_h * y_h)
         a_y = g.coxa_m[1]
         reach = rho > abs(a_y) + 1e-9
         beta = np.arcsin(np.clip(a_y / np.maximum(rho, _EPS), -1.0, 1.0))
         phi = np.arctan2(y_h, x_h)
         z = P[:, 2] - g.hip_m[2] - g.coxa_m[2]
-        out, reach_out = _planar_branch(g, _wrap(phi - beta), rho * np.cos(beta) - g.coxa_m[0], z)
-        lo, hi = g.lower_rad - 1e-12, g.upper_rad + 1e-12
-        out_ok = reach_out & np.all((out >= lo) & (out <= hi), axis=1)
-        if out_ok.all():
-            return out, reach & reach_out
-        k = np.flatnonzero(~out_ok)  # try the folded-back branch only where the outward one fails
-        back, reach_back = _planar_branch(g, _wrap(phi[k] - np.pi + beta[k]),
-                                          -rho[k] * np.cos(beta[k]) - g.coxa_m[0], z[k])
-        use = reach_back & np.all((back >= lo) & (back <= hi), axis=1)
-        out[k[use]] = back[use]
-        reach_out[k[use]] = True
-        return out, reach & reach_out
+        t1 = _wrap(phi - beta)
+        t2, t3, reach_branch = _planar_branch(g, rho * np.cos(beta) - g.coxa_m[0], z)
+        ok = reach_branch & _within(g, t1, t2, t3)
+        if not ok.all():  # try the folded-back branch only where the outward one fails
+            k = np.flatnonzero(~ok)
+            b1 = _wrap(phi[k] - np.pi + beta[k])
+            b2, b3, b_reach = _planar_branch(g, -rho[k] * np.cos(beta[k]) - g.coxa_m[0], z[k])
+            use = b_reach & _within(g, b1, b2, b3)
+            k = k[use]
+            t1[k], t2[k], t3[k] = b1[use], b2[use], b3[use]
+            reach_branch[k] = True
+        out = np.empty((len(t1), 3))
+        out[:, 0], out[:, 1], out[:, 2] = t1, t2, t3
+        return out, reach & reach_branch
 
     def limb_ik_batch(self, limb: str, feet_base_m: np.ndarray, margin_rad: float = 0.0
                       ) -> tuple[np.ndarray, np.ndarray]:
@@ -302,9 +304,9 @@ class RobotModel:
         """
         g = self.limb_geometry[self.limb_index(limb)]
         angles, reach = self._solve_raw(g, np.atleast_2d(np.asarray(feet_base_m, dtype=float)))
-        lo, hi = g.lower_rad + margin_rad, g.upper_rad - margin_rad
-        within = np.all((angles >= lo - 1e-12) & (angles <= hi + 1e-12), axis=1)
-        return np.clip(angles, lo, hi), reach & within
+        within = _within(g, angles[:, 0], angles[:, 1], angles[:, 2], margin_rad)
+        np.clip(angles, g.lower_rad + margin_rad, g.upper_rad - margin_rad, out=angles)
+        return angles, reach & within
 
     def limb_ik(self, limb: str, foot_base_m: np.ndarray, *, margin_rad: float = 0.0,
                 nearest: bool = False) -> np.ndarray:
@@ -348,20 +350,26 @@ def _det3(A: np.ndarray) -> np.ndarray:
             + A[..., 0, 2] * (A[..., 1, 0] * A[..., 2, 1] - A[..., 1, 1] * A[..., 2, 0]))
 
 
-def _planar_branch(g: LimbGeometry, t1: np.ndarray, r: np.ndarray, z: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def _planar_branch(g: LimbGeometry, r: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pitch and knee (knee folded down) for a foot at (r, z) in the limb plane; and reachability."""
     L2, L3 = g.femur_m, g.tibia_m
-    c3 = (r * r + z * z - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
+    c3 = (r * r + z * z - (L2 * L2 + L3 * L3)) * (1.0 / (2.0 * L2 * L3))
     reach = (c3 >= -1.0 - 1e-12) & (c3 <= 1.0 + 1e-12)
     t3 = -np.arccos(np.clip(c3, -1.0, 1.0))
     t2 = _wrap(np.arctan2(z, r) - np.arctan2(L3 * np.sin(t3), L2 + L3 * np.cos(t3)))
-    return np.stack([t1, t2, t3], axis=1), reach
+    return t2, t3, reach
+
+
+def _within(g: LimbGeometry, t1: np.ndarray, t2: np.ndarray, t3: np.ndarray, margin_rad: float = 0.0) -> np.ndarray:
+    """Whether each posture is inside the joint limits (shrunk by ``margin_rad``)."""
+    lo, hi = g.lower_rad + (margin_rad - 1e-12), g.upper_rad - (margin_rad - 1e-12)
+    return (t1 >= lo[0]) & (t1 <= hi[0]) & (t2 >= lo[1]) & (t2 <= hi[1]) & (t3 >= lo[2]) & (t3 <= hi[2])
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles into [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+    """Angles from (-2 pi, 2 pi) into [-pi, pi] (cheaper than a modulo on large batches)."""
+    angle = np.where(angle > np.pi, angle - 2 * np.pi, angle)
+    return np.where(angle < -np.pi, angle + 2 * np.pi, angle)
 
 
 def _axis_matches(shortname: str, axis: tuple[int, int, int]) -> bool:
