@@ -1,0 +1,132 @@
+"""A spine gripper on a Dynamixel: open, close with a current cap, and its state from what the servo reports.
+
+XM430 in current-based position mode (5): closing writes Goal Current (the grip-force cap) and the
+closed position; the grasp is confirmed when, for ``settle_s``, the servo has stopped (Moving = 0) short
+of the goal (Moving Status bit 0x01 clear) with |Present Current| >= ``hold_fraction`` x Goal Current.
+Reaching the closed position means it closed on nothing (EMPTY). Opening is confirmed by reaching the
+open position. An XL430 (position mode, no current sensing) uses |Present Load| >= ``load_threshold``.
+Either direction taking longer than its timeout is a FAULT.
+
+:class:`GripperLogic` holds no I/O: the hardware backend feeds it each cycle's reading and sends what it
+asks for, so the logic is testable without a bus.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controller.backend import GripperCommand, GripperState
+from drivers.dynamixel.models import MODELS, OperatingMode, a_to_current, current_to_a, load_to_fraction, RAD_PER_TICK
+from drivers.setup import GripperSetup
+
+MOVING_STATUS_IN_POSITION = 0x01
+
+
+@dataclass(frozen=True)
+class GripperReading:
+    """One cycle's raw view of the gripper servo (addresses 122, 123, 126, 132)."""
+
+    position_ticks: int
+    moving: int
+    moving_status: int
+    current_raw: int  # Present Current (XM) or Present Load (XL)
+
+
+class GripperLogic:
+    """The state machine of one gripper."""
+
+    def __init__(self, setup: GripperSetup, t_s: float = 0.0) -> None:
+        self.setup = setup
+        self.model = MODELS[setup.model]
+        self.mode = (OperatingMode.CURRENT_BASED_POSITION if self.model.has_current else OperatingMode.POSITION)
+        self.open_ticks = self.ticks_of(setup.open_rad)
+        self.closed_ticks = self.ticks_of(setup.closed_rad)
+        self.tol_ticks = max(1, int(round(setup.position_tolerance_rad / RAD_PER_TICK)))
+        self.goal_current_raw = a_to_current(setup.current_limit_a) if self.model.has_current else 0
+        self.state = GripperState.OPEN
+        self.goal_ticks = self.open_ticks
+        self.fault_kind = ""
+        self._since_s = t_s  # when the current motion started
+        self._held_since_s: float | None = None
+
+    def ticks_of(self, rad: float) -> int:
+        return self.setup.zero_ticks + self.setup.direction * int(round(rad / RAD_PER_TICK))
+
+    def rad_of(self, ticks: int) -> float:
+        return self.setup.direction * (ticks - self.setup.zero_ticks) * RAD_PER_TICK
+
+    def start(self, reading: GripperReading, t_s: float) -> GripperState:
+        """The state at start-up, from where the servo is: open, closed on nothing, or holding."""
+        self.goal_ticks = reading.position_ticks
+        if abs(reading.position_ticks - self.open_ticks) <= self.tol_ticks:
+            self.state, self.goal_ticks = GripperState.OPEN, self.open_ticks
+        elif abs(reading.position_ticks - self.closed_ticks) <= self.tol_ticks:
+            self.state, self.goal_ticks = GripperState.EMPTY, self.closed_ticks
+        elif self._gripping(reading):
+            self.state, self.goal_ticks = GripperState.HOLDING, self.closed_ticks
+        else:
+            self.state = GripperState.EMPTY  # half-way and slack: not a grasp the controller may trust
+        self._since_s = t_s
+        return self.state
+
+    def command(self, cmd: GripperCommand, t_s: float) -> bool:
+        """Apply a command; True if the goal changed (the backend then sends goal current and position)."""
+        if cmd is GripperCommand.KEEP or self.state is GripperState.FAULT:
+            return False
+        if cmd is GripperCommand.CLOSE:
+            if self.state in (GripperState.CLOSING, GripperState.HOLDING, GripperState.EMPTY):
+                return False
+            self.state, self.goal_ticks = GripperState.CLOSING, self.closed_ticks
+        else:
+            if self.state in (GripperState.OPENING, GripperState.OPEN):
+                return False
+            self.state, self.goal_ticks = GripperState.OPENING, self.open_ticks
+        self._since_s = t_s
+        self._held_since_s = None
+        return True
+
+    def _gripping(self, r: GripperReading) -> bool:
+        if self.model.has_current:
+            return abs(r.current_raw) >= self.setup.hold_fraction * self.goal_current_raw
+        return abs(load_to_fraction(r.current_raw)) >= self.setup.load_threshold
+
+    def update(self, r: GripperReading, t_s: float) -> GripperState:
+        """Advance the state from this cycle's reading."""
+        s = self.setup
+        if self.state is GripperState.FAULT:
+            return self.state
+        at_open = abs(r.position_ticks - self.open_ticks) <= self.tol_ticks
+        at_closed = abs(r.position_ticks - self.closed_ticks) <= self.tol_ticks
+        if self.state is GripperState.OPENING:
+            if at_open:
+                self.state = GripperState.OPEN
+            elif t_s - self._since_s > s.open_timeout_s:
+                self.fail("stalled")
+        elif self.state is GripperState.CLOSING:
+            stopped_short = (r.moving == 0 and not r.moving_status & MOVING_STATUS_IN_POSITION and not at_closed)
+            if at_closed and r.moving == 0:
+                self.state = GripperState.EMPTY
+            elif stopped_short and self._gripping(r):
+                if self._held_since_s is None:
+                    self._held_since_s = t_s
+                if t_s - self._held_since_s >= s.settle_s:
+                    self.state = GripperState.HOLDING
+            else:
+                self._held_since_s = None
+            if self.state is GripperState.CLOSING and t_s - self._since_s > s.close_timeout_s:
+                self.fail("no_grasp")
+        elif self.state is GripperState.HOLDING:
+            if at_closed:
+                self.state = GripperState.EMPTY  # the spines slipped through to the closed position
+        return self.state
+
+    def fail(self, kind: str) -> None:
+        self.state = GripperState.FAULT
+        self.fault_kind = kind
+
+    def describe(self) -> str:
+        return f"gripper {self.setup.limb}"
+
+    @property
+    def current_limit_a(self) -> float:
+        return current_to_a(self.goal_current_raw)

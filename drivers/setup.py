@@ -1,0 +1,340 @@
+"""The ``[hardware]`` table of a setup file: the robot's wiring, validated key by key.
+
+The controller keeps this table opaque (``cfg.hardware``); :func:`parse_hardware` turns it into frozen
+dataclasses or raises :class:`HardwareConfigError` with one line naming the file and key::
+
+    robot.toml: hardware.joints.lf_knee.id: expected a whole number 0..252, got 300
+
+Layout (see ``controller/configs/hubrobo_hardware.toml``)::
+
+    [hardware]                     retries, max_missed_cycles, health_every
+    [hardware.buses.NAME]          port, baud_bps, latency_s, return_delay_s, margin_s
+    [hardware.can.NAME]            interface, channel, bitrate_bps, master_id, timeout_s
+    [hardware.joints.lf_yaw]       kind = "dynamixel": bus, id, model, zero_ticks, direction, min_rad, max_rad
+                                   kind = "mit": can, can_id, model, kp, kd, zero_rad, direction, min_rad, max_rad
+    [hardware.grippers.lf]         bus, id, model, zero_ticks, direction, open_rad, closed_rad,
+                                   current_limit_a, load_threshold, hold_fraction, position_tolerance_rad,
+                                   settle_s, open_timeout_s, close_timeout_s
+    [hardware.imu]                 port, baud_bps, mode, retries, max_age_s, axes, signs
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from controller.backend import N_JOINTS
+from drivers.errors import HardwareConfigError
+
+LIMBS: tuple[str, ...] = ("lf", "lh", "rh", "rf")
+JOINT_ROLES: tuple[str, ...] = ("yaw", "pitch", "knee")
+JOINT_NAMES: tuple[str, ...] = tuple(f"{limb}_{role}" for limb in LIMBS for role in JOINT_ROLES)
+"""The controller's joint order (limbs LF, LH, RH, RF; yaw, pitch, knee), as in controller/robot."""
+
+DXL_MODELS = ("XM430-W350", "XM430-W210", "XL430-W250")
+MIT_MODELS = ("AK80-6", "AK70-10", "AK10-9")
+DXL_BAUDS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
+
+
+@dataclass(frozen=True)
+class BusSetup:
+    """One Dynamixel bus (a U2D2 or similar RS-485/TTL adapter)."""
+
+    name: str
+    port: str
+    baud_bps: int = 4_000_000
+    latency_s: float = 0.001  # USB adapter latency timer (set it to 1 ms)
+    return_delay_s: float = 0.0  # the servos' Return Delay Time (checked against the servos at open)
+    margin_s: float = 0.002  # scheduling slack added to every timeout
+
+
+@dataclass(frozen=True)
+class CanSetup:
+    """One CAN channel for MIT-mode actuators."""
+
+    name: str
+    interface: str = "socketcan"
+    channel: str = "can0"
+    bitrate_bps: int = 1_000_000
+    master_id: int = 0
+    timeout_s: float = 0.01  # a motor silent this long is a fault
+
+
+@dataclass(frozen=True)
+class JointSetup:
+    """Which actuator drives a joint, and how its raw position maps to the joint angle.
+
+    Dynamixel: q = direction * (ticks - zero_ticks) * 2 pi / 4096. MIT: q = direction * p - zero_rad.
+    """
+
+    name: str
+    kind: str  # "dynamixel" or "mit"
+    model: str
+    id: int  # servo ID or CAN ID
+    bus: str  # bus or CAN channel name
+    direction: int = 1
+    zero_ticks: int = 2048
+    zero_rad: float = 0.0
+    min_rad: float = -math.pi
+    max_rad: float = math.pi
+    kp: float = 20.0  # MIT only
+    kd: float = 0.5  # MIT only
+
+
+@dataclass(frozen=True)
+class GripperSetup:
+    """A spine gripper on a Dynamixel; angles relative to ``zero_ticks``."""
+
+    limb: str
+    model: str
+    id: int
+    bus: str
+    direction: int = 1
+    zero_ticks: int = 2048
+    open_rad: float = 0.0
+    closed_rad: float = 1.2
+    current_limit_a: float = 0.3  # XM: Goal Current while closing caps the grip force
+    load_threshold: float = 0.3  # XL: |Present Load| fraction that counts as gripping
+    hold_fraction: float = 0.8  # XM: |Present Current| >= this * Goal Current counts as gripping
+    position_tolerance_rad: float = 0.05
+    settle_s: float = 0.05  # the grasp must look held this long
+    open_timeout_s: float = 1.0
+    close_timeout_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class ImuSetup:
+    """A BNO055 on a UART; ``axes``/``signs`` map its axes to the base frame."""
+
+    port: str
+    baud_bps: int = 115200
+    mode: str = "IMU"
+    retries: int = 2
+    max_age_s: float = 0.05  # a sample older than this is not valid
+    axes: tuple[int, int, int] = (0, 1, 2)
+    signs: tuple[int, int, int] = (1, 1, 1)
+
+
+@dataclass(frozen=True)
+class HardwareSetup:
+    """The whole wiring; ``joints`` in the controller's order, ``grippers`` in limb order."""
+
+    source: str
+    buses: tuple[BusSetup, ...]
+    can: tuple[CanSetup, ...]
+    joints: tuple[JointSetup, ...]
+    grippers: tuple[GripperSetup, ...]
+    imu: ImuSetup | None
+    retries: int = 2
+    max_missed_cycles: int = 25
+    health_every: int = 50
+
+    def bus(self, name: str) -> BusSetup:
+        return next(b for b in self.buses if b.name == name)
+
+
+class _Table:
+    """Reads one sub-table, checking each key and rejecting unknown ones."""
+
+    def __init__(self, table: Any, source: str, key: str, known: tuple[str, ...]) -> None:
+        self.source, self.key = source, key
+        if not isinstance(table, Mapping):
+            raise self.fail("", "a table", table)
+        unknown = sorted(set(table) - set(known))
+        if unknown:
+            raise HardwareConfigError(f"{source}: {key}.{unknown[0]}",
+                                      f"unknown key (known: {', '.join(sorted(known))})")
+        self.t = table
+
+    def fail(self, name: str, expected: str, got: Any) -> HardwareConfigError:
+        where = f"{self.key}.{name}" if name else self.key
+        return HardwareConfigError(f"{self.source}: {where}", f"expected {expected}, got {got!r}")
+
+    def has(self, name: str) -> bool:
+        return name in self.t
+
+    def int(self, name: str, lo: int, hi: int, default: int | None = None, choices: tuple[int, ...] = ()) -> int:
+        if name not in self.t:
+            if default is None:
+                raise HardwareConfigError(f"{self.source}: {self.key}.{name}", "missing (required)")
+            return default
+        v = self.t[name]
+        what = f"one of {', '.join(map(str, choices))}" if choices else f"a whole number {lo}..{hi}"
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi or (choices and v not in choices):
+            raise self.fail(name, what, v)
+        return v
+
+    def float(self, name: str, lo: float, hi: float, default: float | None = None, unit: str = "") -> float:
+        if name not in self.t:
+            if default is None:
+                raise HardwareConfigError(f"{self.source}: {self.key}.{name}", "missing (required)")
+            return default
+        v = self.t[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+            raise self.fail(name, f"a number {lo:g}..{hi:g}{f' ({unit})' if unit else ''}", v)
+        return float(v)
+
+    def str(self, name: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
+        if name not in self.t:
+            if default is None:
+                raise HardwareConfigError(f"{self.source}: {self.key}.{name}", "missing (required)")
+            return default
+        v = self.t[name]
+        if not isinstance(v, str) or not v or (choices and v not in choices):
+            raise self.fail(name, f"one of {', '.join(map(repr, choices))}" if choices else "a non-empty string", v)
+        return v
+
+    def triple(self, name: str, default: tuple[int, int, int], allowed: tuple[int, ...]) -> tuple[int, int, int]:
+        if name not in self.t:
+            return default
+        v = self.t[name]
+        if not isinstance(v, list) or len(v) != 3 or any(isinstance(x, bool) or x not in allowed for x in v):
+            raise self.fail(name, f"a list of 3 values from {allowed}", v)
+        return (int(v[0]), int(v[1]), int(v[2]))
+
+    def direction(self) -> int:
+        return self.int("direction", -1, 1, 1, choices=(-1, 1))
+
+
+_TOP = ("retries", "max_missed_cycles", "health_every", "buses", "can", "joints", "grippers", "imu")
+_BUS = ("port", "baud_bps", "latency_s", "return_delay_s", "margin_s")
+_CAN = ("interface", "channel", "bitrate_bps", "master_id", "timeout_s")
+_JOINT = ("kind", "bus", "can", "id", "can_id", "model", "zero_ticks", "zero_rad", "direction", "min_rad",
+          "max_rad", "kp", "kd")
+_GRIPPER = ("bus", "id", "model", "zero_ticks", "direction", "open_rad", "closed_rad", "current_limit_a",
+            "load_threshold", "hold_fraction", "position_tolerance_rad", "settle_s", "open_timeout_s",
+            "close_timeout_s")
+_IMU = ("port", "baud_bps", "mode", "retries", "max_age_s", "axes", "signs")
+
+
+def parse_hardware(table: Mapping[str, Any] | None, source: str = "<hardware>") -> HardwareSetup:
+    """Validate a ``[hardware]`` table; raises HardwareConfigError naming the file and key."""
+    if table is None:
+        raise HardwareConfigError(f"{source}: hardware", "missing: this setup has no [hardware] section")
+    top = _Table(table, source, "hardware", _TOP)
+    retries = top.int("retries", 0, 10, 2)
+
+    buses = []
+    raw_buses = table.get("buses", {})
+    if not isinstance(raw_buses, Mapping):
+        raise top.fail("buses", "a table of buses", raw_buses)
+    for name, raw in raw_buses.items():
+        b = _Table(raw, source, f"hardware.buses.{name}", _BUS)
+        buses.append(BusSetup(name, b.str("port"), b.int("baud_bps", 9600, 4_500_000, 4_000_000, DXL_BAUDS),
+                              b.float("latency_s", 0.0, 0.05, 0.001, "s"),
+                              b.float("return_delay_s", 0.0, 0.000508, 0.0, "s"),
+                              b.float("margin_s", 0.0, 0.1, 0.002, "s")))
+    cans = []
+    raw_can = table.get("can", {})
+    if not isinstance(raw_can, Mapping):
+        raise top.fail("can", "a table of CAN channels", raw_can)
+    for name, raw in raw_can.items():
+        c = _Table(raw, source, f"hardware.can.{name}", _CAN)
+        cans.append(CanSetup(name, c.str("interface", "socketcan"), c.str("channel", "can0"),
+                             c.int("bitrate_bps", 10_000, 1_000_000, 1_000_000), c.int("master_id", 0, 0x7FF, 0),
+                             c.float("timeout_s", 0.0005, 1.0, 0.01, "s")))
+    bus_names = [b.name for b in buses]
+    can_names = [c.name for c in cans]
+
+    def which(t: _Table, key: str, names: list[str], what: str) -> str:
+        if t.has(key):
+            return t.str(key, choices=tuple(names))
+        if len(names) == 1:
+            return names[0]
+        raise HardwareConfigError(f"{source}: {t.key}.{key}",
+                                  f"missing: say which {what} ({', '.join(names) or f'none defined under hardware.{what}'})")
+
+    raw_joints = table.get("joints")
+    if not isinstance(raw_joints, Mapping):
+        raise HardwareConfigError(f"{source}: hardware.joints", f"missing: one table per joint ({', '.join(JOINT_NAMES)})")
+    unknown = sorted(set(raw_joints) - set(JOINT_NAMES))
+    if unknown:
+        raise HardwareConfigError(f"{source}: hardware.joints.{unknown[0]}",
+                                  f"unknown joint (known: {', '.join(JOINT_NAMES)})")
+    used: dict[tuple[str, str, int], str] = {}
+
+    def claim(t: _Table, kind: str, bus: str, dev_id: int, key: str) -> None:
+        other = used.get((kind, bus, dev_id))
+        if other is not None:
+            raise HardwareConfigError(f"{source}: {t.key}.{key}", f"ID {dev_id} on {bus} is already used by {other}")
+        used[(kind, bus, dev_id)] = t.key
+
+    joints = []
+    for name in JOINT_NAMES:
+        if name not in raw_joints:
+            raise HardwareConfigError(f"{source}: hardware.joints.{name}", "missing (every joint needs an actuator)")
+        j = _Table(raw_joints[name], source, f"hardware.joints.{name}", _JOINT)
+        kind = j.str("kind", "dynamixel", ("dynamixel", "mit"))
+        lo, hi = j.float("min_rad", -math.pi, math.pi, -math.pi, "rad"), j.float("max_rad", -math.pi, math.pi, math.pi, "rad")
+        if not lo < hi:
+            raise j.fail("max_rad", f"a number > min_rad ({lo:g})", hi)
+        if kind == "dynamixel":
+            for k in ("can", "can_id", "kp", "kd", "zero_rad"):
+                if j.has(k):
+                    raise HardwareConfigError(f"{source}: {j.key}.{k}", "only for kind = \"mit\"")
+            bus = which(j, "bus", bus_names, "buses")
+            dev_id = j.int("id", 0, 252)
+            claim(j, "dxl", bus, dev_id, "id")
+            joints.append(JointSetup(name, kind, j.str("model", "XM430-W350", DXL_MODELS), dev_id, bus,
+                                     j.direction(), j.int("zero_ticks", 0, 4095, 2048), 0.0, lo, hi))
+        else:
+            for k in ("bus", "id", "zero_ticks"):
+                if j.has(k):
+                    raise HardwareConfigError(f"{source}: {j.key}.{k}", "only for kind = \"dynamixel\"")
+            can = which(j, "can", can_names, "can")
+            can_id = j.int("can_id", 1, 0x7FF)
+            claim(j, "can", can, can_id, "can_id")
+            joints.append(JointSetup(name, kind, j.str("model", "AK80-6", MIT_MODELS), can_id, can,
+                                     j.direction(), 2048, j.float("zero_rad", -12.5, 12.5, 0.0, "rad"), lo, hi,
+                                     j.float("kp", 0.0, 500.0, 20.0, "N m/rad"), j.float("kd", 0.0, 5.0, 0.5, "N m s/rad")))
+
+    grippers = []
+    raw_grippers = table.get("grippers", {})
+    if not isinstance(raw_grippers, Mapping):
+        raise top.fail("grippers", "a table of grippers", raw_grippers)
+    unknown = sorted(set(raw_grippers) - set(LIMBS))
+    if unknown:
+        raise HardwareConfigError(f"{source}: hardware.grippers.{unknown[0]}", f"unknown limb (known: {', '.join(LIMBS)})")
+    if raw_grippers and len(raw_grippers) != len(LIMBS):
+        missing = next(limb for limb in LIMBS if limb not in raw_grippers)
+        raise HardwareConfigError(f"{source}: hardware.grippers.{missing}", "missing (give all four grippers or none)")
+    for limb in LIMBS:
+        if limb not in raw_grippers:
+            continue
+        g = _Table(raw_grippers[limb], source, f"hardware.grippers.{limb}", _GRIPPER)
+        bus = which(g, "bus", bus_names, "buses")
+        dev_id = g.int("id", 0, 252)
+        claim(g, "dxl", bus, dev_id, "id")
+        open_rad = g.float("open_rad", -math.pi, math.pi, 0.0, "rad")
+        closed_rad = g.float("closed_rad", -math.pi, math.pi, 1.2, "rad")
+        tol = g.float("position_tolerance_rad", 0.001, 1.0, 0.05, "rad")
+        if abs(closed_rad - open_rad) <= 2 * tol:
+            raise g.fail("closed_rad", f"a number more than 2 x position_tolerance_rad from open_rad ({open_rad:g})",
+                         closed_rad)
+        grippers.append(GripperSetup(limb, g.str("model", "XM430-W350", DXL_MODELS), dev_id, bus, g.direction(),
+                                     g.int("zero_ticks", 0, 4095, 2048), open_rad, closed_rad,
+                                     g.float("current_limit_a", 0.01, 3.2, 0.3, "A"),
+                                     g.float("load_threshold", 0.01, 1.0, 0.3, "fraction of max torque"),
+                                     g.float("hold_fraction", 0.1, 1.0, 0.8, "fraction of the goal current"),
+                                     tol, g.float("settle_s", 0.0, 5.0, 0.05, "s"),
+                                     g.float("open_timeout_s", 0.01, 60.0, 1.0, "s"),
+                                     g.float("close_timeout_s", 0.01, 60.0, 1.0, "s")))
+
+    imu = None
+    if "imu" in table:
+        m = _Table(table["imu"], source, "hardware.imu", _IMU)
+        axes = m.triple("axes", (0, 1, 2), (0, 1, 2))
+        if sorted(axes) != [0, 1, 2]:
+            raise m.fail("axes", "a permutation of [0, 1, 2]", list(axes))
+        imu = ImuSetup(m.str("port"), m.int("baud_bps", 9600, 921600, 115200), m.str("mode", "IMU", ("IMU", "NDOF")),
+                       m.int("retries", 0, 10, retries), m.float("max_age_s", 0.001, 10.0, 0.05, "s"),
+                       axes, m.triple("signs", (1, 1, 1), (-1, 1)))
+
+    if any(j.kind == "dynamixel" for j in joints) or grippers:
+        if not buses:
+            raise HardwareConfigError(f"{source}: hardware.buses", "missing: Dynamixel joints need a bus")
+    setup = HardwareSetup(source, tuple(buses), tuple(cans), tuple(joints), tuple(grippers), imu, retries,
+                          top.int("max_missed_cycles", 1, 10_000, 25), top.int("health_every", 1, 100_000, 50))
+    assert len(setup.joints) == N_JOINTS
+    return setup
