@@ -7,6 +7,8 @@ import importlib
 
 BENCHES: tuple[str, ...] = (
     "controller.cli.bench_model",
+    "controller.cli.bench_bus",
+    "controller.cli.bench_sim",
 )
 
 

@@ -1,0 +1,106 @@
+"""Composition of the simulated asteroid from a validated config (the one place config meets `sim`).
+
+`sim` has its own plain parameters (:class:`sim.world.WorldParams`, :class:`sim.backend.ImuParams`)
+and never reads the controller's config; this module maps ``cfg.sim``, ``cfg.sim.terrain`` and
+``cfg.stance`` onto them. Imports of `sim` (and so pybullet) happen inside the functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from controller.config import Config
+from controller.terrain import HeightMap
+
+if TYPE_CHECKING:  # pragma: no cover
+    from sim.backend import ImuParams, SimBackend
+    from sim.truth import GroundTruth
+    from sim.world import Spawn, World, WorldParams
+
+
+@dataclass(frozen=True)
+class SimSetup:
+    """What :func:`build_sim` returns: the backend the controller drives, and what only evaluation sees."""
+
+    backend: "SimBackend"
+    truth: "GroundTruth"
+    terrain: HeightMap
+    world: "World"
+
+    @property
+    def spawn(self) -> "Spawn":
+        """The initial stance: base pose in the world (URDF base frame), joint angles, feet."""
+        return self.world.spawn
+
+
+def world_params(cfg: Config) -> "WorldParams":
+    """``cfg.sim`` as the world's parameters: ground contact and gripper hold share the paper's compliance."""
+    from sim.world import WorldParams
+
+    s = cfg.sim
+    return WorldParams(
+        gravity_m_s2=tuple(s.gravity_m_s2), physics_dt_s=s.physics_dt_s,
+        contact_stiffness_n_m=s.contact_stiffness_n_m, contact_damping_n_s_m=s.contact_damping_n_s_m,
+        hold_stiffness_n_m=s.contact_stiffness_n_m, hold_damping_n_s_m=s.contact_damping_n_s_m,
+        holding_force_n=s.holding_force_n, gripper_close_s=s.gripper_close_s, gripper_open_s=s.gripper_open_s,
+        servo_kp_nm_rad=s.servo_kp_nm_rad, servo_kd_nm_s_rad=s.servo_kd_nm_s_rad,
+        servo_torque_limit_nm=s.servo_torque_limit_nm, urdf_path=str(cfg.urdf_path))
+
+
+def imu_params(cfg: Config, seed: int = 0) -> "ImuParams":
+    """``cfg.sim``'s IMU noise and bias."""
+    from sim.backend import ImuParams
+
+    s = cfg.sim
+    return ImuParams(accel_noise_m_s2=s.imu_accel_noise_m_s2, gyro_noise_rad_s=s.imu_gyro_noise_rad_s,
+                     accel_bias_m_s2=tuple(s.imu_accel_bias_m_s2), gyro_bias_rad_s=tuple(s.imu_gyro_bias_rad_s),
+                     seed=seed)
+
+
+def terrain_of(cfg: Config, *, seed: int | None = None, sigma_m: float | None = None,
+               hurst: float | None = None, size_m: float | None = None,
+               resolution_m: float | None = None) -> HeightMap:
+    """The fractal terrain ``cfg.sim.terrain`` describes, with any of its values overridden."""
+    from sim.fractal import fractal_heightmap
+
+    t = cfg.sim.terrain
+    return fractal_heightmap(size_m=t.size_m if size_m is None else size_m,
+                             resolution_m=t.resolution_m if resolution_m is None else resolution_m,
+                             sigma_m=t.sigma_m if sigma_m is None else sigma_m,
+                             hurst=t.hurst if hurst is None else hurst,
+                             seed=t.seed if seed is None else seed)
+
+
+def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | None = None,
+              hurst: float | None = None, terrain: HeightMap | None = None,
+              spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
+              grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
+              record_truth: bool = True) -> SimSetup:
+    """The simulated robot on its asteroid, ready for ``backend.open(1 / cfg.loop.rate_hz)``.
+
+    Args:
+        terrain_seed, sigma_m, hurst: override ``cfg.sim.terrain`` (ignored when ``terrain`` is given).
+        terrain: a ready height map (e.g. loaded from .npy) instead of generating one.
+        spawn_xy_m, spawn_yaw_rad: where the nominal stance (``cfg.stance``) is placed.
+        grasped: spawn with all four grippers closed and holding (else open).
+        imu_seed: seed of the IMU noise (default: the terrain seed).
+        truth_every: record ground truth every this many control periods.
+        record_truth: False leaves the truth at its first sample (benchmarks of the backend alone).
+    """
+    from sim.backend import SimBackend
+    from sim.truth import GroundTruth
+    from sim.world import World
+
+    hm = terrain if terrain is not None else terrain_of(cfg, seed=terrain_seed, sigma_m=sigma_m, hurst=hurst)
+    st = cfg.stance
+    world = World(hm, world_params(cfg), spawn_xy_m=spawn_xy_m, spawn_yaw_rad=spawn_yaw_rad,
+                  foot_x_m=st.foot_x_m, foot_y_m=st.foot_y_m, height_m=st.height_m, grasped=grasped)
+    try:
+        truth = GroundTruth(world, every=truth_every)
+        seed = (cfg.sim.terrain.seed if terrain_seed is None else terrain_seed) if imu_seed is None else imu_seed
+        backend = SimBackend(world, imu_params(cfg, seed=seed), on_period=truth.record if record_truth else None)
+    except BaseException:
+        world.close()
+        raise
+    return SimSetup(backend=backend, truth=truth, terrain=hm, world=world)

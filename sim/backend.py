@@ -1,0 +1,159 @@
+"""`SimBackend`: the controller's backend interface over the pybullet world, in lockstep.
+
+Each :meth:`SimBackend.write` applies the command and advances the physics by exactly one control
+period (an integer number of physics steps) of sim time; nothing reads a clock, so a run is
+reproducible bit for bit for a given world and command sequence. The IMU is sampled once per period
+(the base's average acceleration over the period, minus gravity, and its angular velocity, both in
+the base frame, plus optional seeded noise and bias), so reading twice gives the same sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from controller.backend import (N_JOINTS, N_LIMBS, BackendError, Command, GripperCommand, ImuSample,
+                                RobotState)
+from sim.world import World
+
+
+class CommandError(BackendError):
+    """A command the backend refuses (wrong shape, not finite, wrong type); nothing reached a motor."""
+
+
+@dataclass(frozen=True)
+class ImuParams:
+    """The simulated IMU's imperfections (zero: a perfect IMU); noise is Gaussian, per axis, per sample."""
+
+    accel_noise_m_s2: float = 0.0
+    gyro_noise_rad_s: float = 0.0
+    accel_bias_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        values = [self.accel_noise_m_s2, self.gyro_noise_rad_s, *self.accel_bias_m_s2, *self.gyro_bias_rad_s]
+        if len(self.accel_bias_m_s2) != 3 or len(self.gyro_bias_rad_s) != 3 or \
+                not all(math.isfinite(v) for v in values) or self.accel_noise_m_s2 < 0 or self.gyro_noise_rad_s < 0:
+            raise BackendError(f"sim: bad IMU parameters {self!r}")
+
+
+def validate_command(command: Command) -> None:
+    """Raise CommandError unless ``command`` is a well-formed Command (12 finite positions, optional 12
+    finite velocities, 4 gripper commands, a bool torque flag)."""
+    if not isinstance(command, Command):
+        raise CommandError(f"command must be a controller.backend.Command, got {type(command).__name__}")
+    for name, value, optional in (("joint_pos_rad", command.joint_pos_rad, False),
+                                  ("joint_vel_rad_s", command.joint_vel_rad_s, True)):
+        if value is None and optional:
+            continue
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise CommandError(f"command.{name}: expected {N_JOINTS} numbers, got {value!r}") from None
+        if arr.shape != (N_JOINTS,):
+            raise CommandError(f"command.{name}: expected shape ({N_JOINTS},), got {arr.shape}")
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:
+            raise CommandError(f"command.{name}: not finite at joint index {bad.tolist()} ({arr[bad].tolist()})")
+    grippers = command.grippers
+    if not isinstance(grippers, (tuple, list)) or len(grippers) != N_LIMBS or \
+            not all(isinstance(g, GripperCommand) for g in grippers):
+        raise CommandError(f"command.grippers: expected {N_LIMBS} GripperCommand values, got {grippers!r}")
+    if not isinstance(command.torque_on, (bool, np.bool_)):
+        raise CommandError(f"command.torque_on: expected True or False, got {command.torque_on!r}")
+
+
+class SimBackend:
+    """The simulated robot behind :class:`controller.backend.Backend` (lockstep)."""
+
+    lockstep: bool = True
+
+    def __init__(self, world: World, imu: ImuParams = ImuParams(),
+                 on_period: Callable[[], None] | None = None) -> None:
+        """``on_period`` is called after every control period (ground-truth recording hooks in here)."""
+        self.world = world
+        self.imu_params = imu
+        self._on_period = on_period
+        self._rng = np.random.default_rng(imu.seed)
+        self._steps_per_period = 0
+        self._period_s = 0.0
+        self._open = False
+        self._closed = False
+        self._imu = ImuSample(np.zeros(3), np.zeros(3))
+
+    @property
+    def spawn(self):
+        """The initial stance the world spawned (base pose in the world, joint angles, feet)."""
+        return self.world.spawn
+
+    @property
+    def control_period_s(self) -> float:
+        return self._period_s
+
+    def open(self, control_period_s: float) -> RobotState:
+        """Fix the control period (a whole number of physics steps) and return the first reading."""
+        if self._closed:
+            raise BackendError("sim backend: already closed")
+        dt = self.world.dt_s
+        if not (isinstance(control_period_s, (int, float)) and math.isfinite(control_period_s)
+                and control_period_s > 0):
+            raise BackendError(f"sim backend: control period must be a number > 0 s, got {control_period_s!r}")
+        n = int(round(control_period_s / dt))
+        if n < 1 or abs(n * dt - control_period_s) > 1e-9 * max(1.0, control_period_s):
+            raise BackendError(f"sim backend: control period {control_period_s} s is not a whole number of "
+                               f"physics steps ({dt} s)")
+        self._steps_per_period = n
+        self._period_s = n * dt
+        self._open = True
+        self._imu = self._sample_imu(np.zeros(3))
+        return self.read()
+
+    def read(self) -> RobotState:
+        """The robot at the current sim time (no time passes)."""
+        self._require_open()
+        q, qd, tau = self.world.joint_state()
+        return RobotState(t_s=self.world.t_s, joint_pos_rad=q, joint_vel_rad_s=qd, joint_effort_nm=tau,
+                          imu=self._imu, grippers=self.world.gripper_states)
+
+    def write(self, command: Command) -> None:
+        """Validate and apply one command, then advance one control period of physics."""
+        self._require_open()
+        validate_command(command)
+        world = self.world
+        world.set_servos(command.joint_pos_rad, command.joint_vel_rad_s, bool(command.torque_on))
+        for i, g in enumerate(command.grippers):
+            world.command_gripper(i, g)
+        v0, _ = world.base_twist()
+        world.step(self._steps_per_period)
+        v1, _ = world.base_twist()
+        self._imu = self._sample_imu((v1 - v0) / self._period_s)
+        if self._on_period is not None:
+            self._on_period()
+
+    def _sample_imu(self, acc_world: np.ndarray) -> ImuSample:
+        world, prm = self.world, self.imu_params
+        R = world.base_rotation()
+        _, w = world.base_twist()
+        acc = R.T @ (acc_world - world.gravity_m_s2) + np.asarray(prm.accel_bias_m_s2)
+        gyro = R.T @ w + np.asarray(prm.gyro_bias_rad_s)
+        if prm.accel_noise_m_s2 > 0:
+            acc = acc + self._rng.normal(0.0, prm.accel_noise_m_s2, 3)
+        if prm.gyro_noise_rad_s > 0:
+            gyro = gyro + self._rng.normal(0.0, prm.gyro_noise_rad_s, 3)
+        return ImuSample(linear_acc_m_s2=acc, angular_vel_rad_s=gyro)
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise BackendError("sim backend: used after close()")
+        if not self._open:
+            raise BackendError("sim backend: call open(control_period_s) first")
+
+    def close(self) -> None:
+        """Shut the world down; safe to call twice."""
+        if not self._closed:
+            self._closed = True
+            self.world.close()
