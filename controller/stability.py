@@ -15,6 +15,11 @@ import numpy as np
 DOWN = np.array([0.0, 0.0, -1.0])
 
 
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross costs ~50 us a call; this is called 12 times a margin)."""
+    return np.array([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+
+
 def gia_margin(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com_acc_m_s2: np.ndarray,
                gravity_m_s2: np.ndarray, mass_kg: float, holding_force_n: float,
                hold_direction: np.ndarray = DOWN) -> float:
@@ -39,12 +44,12 @@ def gia_margin(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com_
         a, b = idx[k], idx[(k + 1) % idx.size]
         if idx.size == 2 and k == 1:
             a, b = idx[1], idx[0]
-        n = np.cross(G - P[a], G - P[b])
+        n = _cross(G - P[a], G - P[b])
         n_norm = float(np.linalg.norm(n))
         if n_norm < 1e-15:
             return 0.0  # CoM on the axis: no moment arm to resist with
         others = [j for j in idx if j != a and j != b]
-        moment = sum(float(hold @ np.cross(P[b] - P[j], P[a] - P[j])) for j in others)
+        moment = sum(float(hold @ _cross(P[b] - P[j], P[a] - P[j])) for j in others)
         a_lim = moment / (mass_kg * n_norm)
         margin = min(margin, abs(a_lim) - float(a_gi @ (n / n_norm)))
     return float(margin)
