@@ -333,6 +333,7 @@ class ChainPort:
         self.is_open = True
         self._rx = bytearray()
         self.written: list[bytes] | None = None  # set to [] to capture what the host sends
+        self.noise = b""  # bytes put on the line before every answer (line noise, a stray partial packet)
 
     def write(self, data: bytes | bytearray) -> int:
         if not self.is_open:
@@ -341,7 +342,10 @@ class ChainPort:
             data = bytes(data)  # pyserial accepts any sequence of ints (the ROBOTIS SDK sends lists)
         if self.written is not None:
             self.written.append(bytes(data))
-        self._rx += self.chain.process(data)
+        reply = self.chain.process(data)
+        if reply and self.noise:
+            self._rx += self.noise
+        self._rx += reply
         return len(data)
 
     def read(self, size: int = 1) -> bytes:

@@ -1,0 +1,128 @@
+"""Protocol 2.0 packets: the reference's test vectors byte for byte, stuffing, and the receiver."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from drivers.dynamixel import protocol as p
+
+H = bytes.fromhex
+
+
+def test_crc_check_value():
+    assert p.crc16(b"123456789") == 0xFEE8
+
+
+@pytest.mark.parametrize("packet, expected", [
+    (lambda: p.ping(1), "FF FF FD 00 01 03 00 01 19 4E"),
+    (lambda: p.encode_status(1, 0, bytes((0x06, 0x04, 38))), "FF FF FD 00 01 07 00 55 00 06 04 26 65 5D"),
+    (lambda: p.read(1, 132, 4), "FF FF FD 00 01 07 00 02 84 00 04 00 1D 15"),
+    (lambda: p.encode_status(1, 0, (166).to_bytes(4, "little")), "FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"),
+    (lambda: p.write(1, 116, (512).to_bytes(4, "little")), "FF FF FD 00 01 09 00 03 74 00 00 02 00 00 CA 89"),
+    (lambda: p.sync_read(132, 4, [1, 2]), "FF FF FD 00 FE 09 00 82 84 00 04 00 01 02 CE FA"),
+    (lambda: p.sync_write(116, 4, [(1, (150).to_bytes(4, "little")), (2, (170).to_bytes(4, "little"))]),
+     "FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87"),
+])
+def test_reference_vectors(packet, expected):
+    assert packet() == H(expected)
+
+
+def test_reply_vectors_decode():
+    ping = p.decode(H("FF FF FD 00 01 07 00 55 00 06 04 26 65 5D"))
+    assert (ping.id, ping.is_status, ping.error) == (1, True, 0)
+    assert int.from_bytes(ping.data[:2], "little") == 1030 and ping.data[2] == 38
+    reply = p.decode(H("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"))
+    assert int.from_bytes(reply.data, "little") == 166
+    with pytest.raises(ValueError, match="CRC"):
+        p.decode(H("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C1"))
+
+
+def test_stuffing_both_ways():
+    data = H("FF FF FD 11")
+    pkt = p.write(7, 200, data)
+    # the FF FF FD inside the params is sent as FF FF FD FD, LEN and CRC counted after stuffing
+    assert H("FF FF FD FD 11") in pkt
+    assert pkt[5] | pkt[6] << 8 == 3 + 2 + 5
+    assert p.decode(pkt).params == (200).to_bytes(2, "little") + data
+    assert p.unstuff(p.stuff(H("FF FF FD FD FF FF FD"))) == H("FF FF FD FD FF FF FD")
+
+
+def test_unstuffed_sdk_style_packet_is_accepted():
+    body = bytes((p.Instruction.WRITE,)) + (200).to_bytes(2, "little") + H("FF FF FD 11")
+    length = len(body) + 2
+    raw = p.HEADER + bytes((7, length, 0)) + body
+    crc = p.crc16(raw)
+    raw += bytes((crc & 0xFF, crc >> 8))  # what dynamixel-sdk 4.1.0 sends: LEN and CRC of the unstuffed bytes
+    rx = p.Receiver()
+    rx.feed(raw)
+    pkt = rx.next_packet()
+    assert pkt is not None and pkt.params[2:] == H("FF FF FD 11")
+
+
+def test_receiver_split_feeds_and_garbage():
+    a, b = p.ping(3), p.read(4, 132, 4)
+    rx = p.Receiver()
+    stream = H("00 FF 13 FF FF") + a + H("FF FF FD") + b
+    out = []
+    for i in range(len(stream)):
+        rx.feed(stream[i:i + 1])
+        pkt = rx.next_packet()
+        if pkt:
+            out.append(pkt)
+    assert [(q.id, q.instruction) for q in out] == [(3, 1), (4, 2)]
+    assert rx.dropped_bytes > 0
+
+
+def test_fast_sync_read_reply_round_trip():
+    segs = [(0, 1, H("01 02 03 04")), (0x80, 2, H("FF FF FD 00"))]
+    raw = p.encode_fast_status(segs)
+    pkt = p.decode(raw)
+    assert pkt.id == p.BROADCAST_ID and pkt.is_status
+    assert p.decode_fast_status(pkt.params, [(1, 4), (2, 4)]) == {1: (0, H("01 02 03 04")), 2: (0x80, H("FF FF FD 00"))}
+
+
+def _drain(rx: p.Receiver) -> list[p.Packet]:
+    out = []
+    while True:
+        pkt = rx.next_packet()
+        if pkt is not None:
+            out.append(pkt)
+        elif len(rx):
+            rx.expire()  # what the bus does when its timeout passes
+        else:
+            return out
+
+
+valid_packets = st.builds(lambda i, inst, params: p.encode(i, inst, params),
+                          st.integers(0, 252), st.sampled_from([1, 2, 3, 0x55, 0x82, 0x83]), st.binary(max_size=40))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_random_bytes_never_crash(noise):
+    rx = p.Receiver()
+    rx.feed(noise)
+    for pkt in _drain(rx):
+        assert isinstance(pkt, p.Packet)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=120), valid_packets, st.lists(st.integers(0, 255), max_size=3))
+def test_garbage_then_valid_packet_is_found(noise, packet, noise_tail):
+    rx = p.Receiver()
+    rx.feed(noise + packet)
+    found = _drain(rx)
+    assert found and p.encode(found[-1].id, found[-1].instruction, found[-1].params) == packet
+
+
+@settings(max_examples=300, deadline=None)
+@given(valid_packets, valid_packets, st.data())
+def test_corrupted_packet_is_rejected_and_next_found(first, second, data):
+    i = data.draw(st.integers(4, len(first) - 1))  # corrupt anything after the header
+    flip = data.draw(st.integers(1, 255))
+    bad = bytearray(first)
+    bad[i] ^= flip
+    rx = p.Receiver()
+    rx.feed(bytes(bad) + second)
+    assert _drain(rx) == [p.decode(second)]  # the damaged one is never taken for a packet
