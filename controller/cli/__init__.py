@@ -18,6 +18,7 @@ COMMANDS: tuple[str, ...] = (
     "controller.cli.model_cmd",
     "controller.cli.config_cmd",
     "controller.cli.bench_cmd",
+    "controller.cli.scan_cmd",
 )
 
 
