@@ -95,9 +95,9 @@ class LimbChain:
             R_prev = (R_prev @ self.place_R[j]) @ Rj
             rot[:, j] = R_prev
             pos[:, j] = p_prev
-        axes = np.einsum("njab,jb->nja", rot, self.local_axes)
-        com = pos + np.einsum("njab,jb->nja", rot, self.lever)
-        inertia = np.einsum("njab,jbc,njdc->njad", rot, self.local_inertia, rot)
+        axes = (rot @ self.local_axes[:, :, None])[..., 0]
+        com = pos + (rot @ self.lever[:, :, None])[..., 0]
+        inertia = rot @ self.local_inertia @ rot.transpose(0, 1, 3, 2)
         foot = pos[:, 2] + rot[:, 2] @ self.foot_t
         J = np.cross(axes, foot[:, None, :] - pos).transpose(0, 2, 1)  # (N, xyz, joint)
         # link l's CoM moves with joints j <= l

@@ -1,0 +1,136 @@
+"""Momentum distribution (MD): move the base during the swing so it takes a share alpha of the swing's momentum.
+
+Per instant (the paper's eq., everything in the base frame about the base origin, base twist as in
+the model: linear and angular velocity in the base frame)::
+
+    L_sw  = H_bm,sw J_m,sw^-1 v_sw                       (v_sw: the swing foot's path velocity, base axes)
+    x_b'  = -alpha (H_b - sum_sup H_bm,i J_m,i^+ J_b,i)^-1 L_sw
+
+Supporting limbs keep their feet fixed in the world and the swing foot stays on its world path: both
+by IK from the integrated base pose at each instant (no drift). J^+ is damped near singularities.
+alpha is fixed, or automatic: clip((min_i w_i - w_min) / (w_max - w_min), 0, 1), w_i = sqrt(det J J^T).
+
+The instants are a coarse grid (``dt_s``, default 0.05 s): the base motion is smooth, and the inertia
+terms of the whole robot cost ~50 us per instant. The configuration at each instant depends on the base
+pose integrated so far; it is solved by fixed-point passes (pass 1 on the still-base configuration,
+pass 2 on the configuration pass 1 gives), which changes the base path by well under a micrometre here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.planning.geometry import quat_to_rot
+from controller.planning.limbs import RobotTerms, _skew_stack
+
+
+@dataclass(frozen=True)
+class AlphaRule:
+    """How the distribution factor is chosen."""
+
+    mode: str  # "auto" or "fixed"
+    fixed: float
+    w_min: float
+    w_max: float
+
+    def __call__(self, min_manipulability: np.ndarray) -> np.ndarray:
+        w = np.asarray(min_manipulability, dtype=float)
+        if self.mode == "fixed":
+            return np.full(w.shape, float(self.fixed))
+        return np.clip((w - self.w_min) / (self.w_max - self.w_min), 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class MdResult:
+    """Base motion of one swing on the MD grid."""
+
+    t_s: np.ndarray  # (N,)
+    base_pos_m: np.ndarray  # (N, 3) world
+    base_quat_xyzw: np.ndarray  # (N, 4) world
+    twist: np.ndarray  # (N, 6) base twist (base frame)
+    alpha: np.ndarray  # (N,)
+    joints_rad: np.ndarray  # (N, 12)
+
+
+def damped_pinv(J: np.ndarray, w: np.ndarray, w_threshold: float, damping_m: float = 0.01) -> np.ndarray:
+    """J^T (J J^T + l^2 I)^-1 per sample, l growing from 0 as manipulability w drops below the threshold."""
+    k = np.clip(1.0 - w / w_threshold, 0.0, 1.0)
+    lam2 = (damping_m * k) ** 2
+    JJt = J @ J.transpose(0, 2, 1) + lam2[:, None, None] * np.eye(3)
+    return J.transpose(0, 2, 1) @ np.linalg.inv(JJt)
+
+
+def feet_in_base(pos: np.ndarray, R: np.ndarray, feet_world: np.ndarray) -> np.ndarray:
+    """(N, 3) base-frame positions of world points (N, 3) for base poses (N, 3), (N, 3, 3)."""
+    return np.einsum("nba,nb->na", R, feet_world - pos)
+
+
+def _integrate(t: np.ndarray, pos0: np.ndarray, quat0: np.ndarray, twist: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Base poses from body twists (base frame) by the trapezoid rule (quaternion exponential)."""
+    n = len(t)
+    quats = np.empty((n, 4))
+    quats[0] = quat0
+    x, y, z, w = (float(c) for c in quat0)
+    for k in range(n - 1):
+        dt = t[k + 1] - t[k]
+        wx, wy, wz = (0.5 * dt * (twist[k, 3 + i] + twist[k + 1, 3 + i]) for i in range(3))
+        ang = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if ang > 1e-12:
+            s = math.sin(0.5 * ang) / ang
+            bx, by, bz, bw = wx * s, wy * s, wz * s, math.cos(0.5 * ang)
+            x, y, z, w = (w * bx + x * bw + y * bz - z * by, w * by - x * bz + y * bw + z * bx,
+                          w * bz + x * by - y * bx + z * bw, w * bw - x * bx - y * by - z * bz)
+        quats[k + 1] = (x, y, z, w)
+    R = quat_to_rot(quats)
+    v_world = np.einsum("nab,nb->na", R, twist[:, :3])
+    steps = 0.5 * np.diff(t)[:, None] * (v_world[1:] + v_world[:-1])
+    pos = pos0 + np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+    return pos, quats / np.linalg.norm(quats, axis=1, keepdims=True)
+
+
+def distribute(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np.ndarray,
+               swing_vel_world_m_s: np.ndarray, feet_world_m: np.ndarray, base_pos_m: np.ndarray,
+               base_quat_xyzw: np.ndarray, alpha: AlphaRule, passes: int = 2) -> MdResult:
+    """The MD base motion and joint angles of one swing on the instants ``t_s``.
+
+    ``feet_world_m`` (4, 3): the supporting feet (the swing row is ignored); the swing foot follows
+    ``swing_world_m`` (N, 3) with velocity ``swing_vel_world_m_s``.
+    """
+    n = len(t_s)
+    pos = np.broadcast_to(np.asarray(base_pos_m, float), (n, 3)).copy()
+    quat = np.broadcast_to(np.asarray(base_quat_xyzw, float), (n, 4)).copy()
+    support = [i for i in range(4) if i != swing]
+    twist = np.zeros((n, 6))
+    a = np.zeros(n)
+    joints = np.zeros((n, 12))
+    for _ in range(passes):
+        R = quat_to_rot(quat)
+        targets = [feet_in_base(pos, R, swing_world_m if i == swing else np.broadcast_to(feet_world_m[i], (n, 3)))
+                   for i in range(4)]
+        kins = []
+        for i, ch in enumerate(terms.chains):
+            th, _ = ch.ik(targets[i])
+            joints[:, 3 * i:3 * i + 3] = th
+            kins.append(ch.kinematics(th))
+        w = np.stack([np.abs(np.linalg.det(k.J)) for k in kins], axis=1)
+        a = alpha(w.min(axis=1))
+        H_b = terms.base_inertia(kins)
+        A = H_b.copy()
+        for i in support:
+            J = kins[i].J
+            Jb = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), -_skew_stack(kins[i].foot)], axis=2)
+            A -= terms.chains[i].coupling(kins[i]) @ damped_pinv(J, w[:, i], alpha.w_min) @ Jb
+        v_sw = np.einsum("nba,nb->na", R, swing_vel_world_m_s)
+        Jsw = kins[swing].J
+        rates = (damped_pinv(Jsw, w[:, swing], alpha.w_min) @ v_sw[..., None])[..., 0]
+        L_sw = (terms.chains[swing].coupling(kins[swing]) @ rates[..., None])[..., 0]
+        twist = -a[:, None] * np.linalg.solve(A, L_sw[..., None])[..., 0]
+        pos, quat = _integrate(np.asarray(t_s, float), np.asarray(base_pos_m, float),
+                               np.asarray(base_quat_xyzw, float), twist)
+    return MdResult(t_s=np.asarray(t_s, float), base_pos_m=pos, base_quat_xyzw=quat, twist=twist, alpha=a,
+                    joints_rad=joints)
+
