@@ -333,7 +333,7 @@ class HardwareBackend:
             j = int(np.flatnonzero(bad)[0])
             js = self.setup.joints[j]
             raise CommandRejectedError(f"joint {js.name} ({self._joint_servo[j].device})",
-                                       f"command {q[j]!r} rad refused (allowed {js.min_rad:g}..{js.max_rad:g}); nothing sent")
+                                       f"command {float(q[j])!r} rad refused (allowed {js.min_rad:g}..{js.max_rad:g}); nothing sent")
         if len(command.grippers) != len(LIMBS) or not all(isinstance(c, GripperCommand) for c in command.grippers):
             raise CommandRejectedError("hardware backend", f"grippers must be {len(LIMBS)} GripperCommand values")
         t = self.clock()
