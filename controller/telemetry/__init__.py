@@ -1,0 +1,54 @@
+"""Rerun live telemetry, never on the control loop's critical path.
+
+The loop calls :meth:`Telemetry.on_cycle` after each write: it copies plain numbers into a preallocated
+ring (no allocation beyond trivial, no lock, no I/O, never raises). A telemetry thread drains the ring
+in batches and logs them with ``send_columns`` on two timelines, ``sim_time`` (duration, seconds: the
+backend's clock) and ``tick`` (the loop's cycle number). When the ring is full, telemetry rows are
+dropped and counted, never control cycles. Sinks (``--rerun``): off (default), save, serve, web,
+connect, spawn; a failing sink is a warning and the run goes on (:mod:`controller.telemetry.sinks`).
+
+Channels only a simulator knows (foot forces, GIA margin, detachments, the true base pose) come from an
+optional :data:`~controller.telemetry.layout.TruthProvider` the composition root passes in: a callable
+returning a :class:`~controller.telemetry.layout.TruthReading` of plain arrays, so the controller core
+never imports ``sim``. Without it the base pose is the plan's prediction and the feet come from FK.
+
+Entity paths (what to look for in the viewer)
+
+| entity | what | rows |
+| --- | --- | --- |
+| `world/terrain` | terrain mesh from the HeightMap, decimated to <= 20k triangles | static |
+| `world/hubrobo/...` | the shipped URDF's geometry (`visual_geometries/<link>`), `world/hubrobo/tf_static` | static |
+| `world/hubrobo/joint_transforms` | per-joint Transform3D (parent link -> child link), measured angles | 12 per 3D frame |
+| `world/hubrobo/base_pose` | `tf#/world` -> `base_link`: true pose (truth) or the plan's prediction | 1 per 3D frame |
+| `world/hubrobo/base_frame` | base frame axes (in `base_link`) | static |
+| `world/plan/swing_path` | the current step's planned swing path (world) | 1 per plan |
+| `world/plan/regression_plane` | a square of the step's regression plane | 1 per plan |
+| `world/plan/foothold` | the step's target foothold | 1 per plan |
+| `world/grippers` | one point per foot, coloured by gripper state (green holding, yellow open, orange closing, purple empty, red fault) | 1 per 3D frame |
+| `world/contacts/force_n` | force arrows per foot, 0.1 m per N (truth) | 1 per 3D frame with truth |
+| `world/detachments` | red marker where a gripper lost its grasp (truth) | 1 per detachment |
+| `joints/<joint>` | [setpoint, measured] joint position, rad (`lf_yaw` ... `rf_knee`) | 1 per cycle |
+| `imu/lin_acc_m_s2` | [filtered |a|, warn, slow, stop] of the reaction monitor | 1 per cycle |
+| `imu/ang_acc_rad_s2` | [filtered |angular acc|, warn, slow, stop] | 1 per cycle |
+| `monitor/level` | monitor level 0 normal, 1 warn, 2 slow, 3 stop | 1 per cycle |
+| `gait/phase` | gait phase code (names in the series label) | 1 per cycle |
+| `contact/max_force_n` | [max gripper hold force, holding limit] (truth) | 1 per cycle with truth |
+| `stability/gia_margin_m_s2` | GIA margin (truth) | 1 per cycle with truth |
+| `momentum/rate_n` | |dP/dt| = M |a_com| (truth) | 1 per cycle with truth |
+| `momentum/planned_peak` | the plan's predicted max |dL/dt| [lin N, ang N m] | 1 per plan |
+| `plan/alpha` | momentum distribution factor alpha(t) along the swing | 1 per swing cycle |
+| `loop/timing_s` | [lateness, compute] of each cycle, s | 1 per cycle (from cycle 0, logged at its own tick) |
+| `telemetry/dropped_rows` | telemetry rows dropped so far (ring full) | 1 per batch |
+| `log/gait` | gait state transitions with their cause | 1 per transition |
+| `log/monitor` | monitor decisions (level changes) | 1 per decision |
+| `log/faults` | device faults, planning failures, detachments | 1 per event |
+| `log/plan` | each new step plan in one line | 1 per plan |
+"""
+
+from controller.telemetry.layout import TruthProvider, TruthReading
+from controller.telemetry.live import Telemetry, TelemetryStats, TelemetryWarning
+from controller.telemetry.logger import Thresholds
+from controller.telemetry.sinks import MODES, SinkSpec, TelemetryError
+
+__all__ = ["MODES", "SinkSpec", "Telemetry", "TelemetryError", "TelemetryStats", "TelemetryWarning",
+           "Thresholds", "TruthProvider", "TruthReading"]

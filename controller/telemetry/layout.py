@@ -1,0 +1,79 @@
+"""The telemetry row: which float64 column holds which number, and the codes for enums.
+
+One row per control cycle, written by the loop (``Telemetry.on_cycle``), read by the telemetry thread.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from controller.backend import GripperState
+from controller.runtime.gait import Phase
+
+N_JOINTS = 12
+N_LIMBS = 4
+
+TICK = 0
+T_S = 1
+Q_MEAS = slice(2, 14)
+Q_CMD = slice(14, 26)
+GRIPPERS = slice(26, 30)
+PHASE = 30
+STEP = 31
+MON_LIN = 32
+MON_ANG = 33
+MON_LEVEL = 34
+TIME_SCALE = 35
+TAU_S = 36
+LATENESS_PREV_S = 37  # the loop records a cycle's timing after on_cycle: these are the previous cycle's
+COMPUTE_PREV_S = 38
+TRUTH_VALID = 39
+BASE_POS = slice(40, 43)
+BASE_QUAT = slice(43, 47)
+FEET = slice(47, 59)  # (4, 3) flattened
+FOOT_FORCE = slice(59, 71)  # (4, 3) flattened
+ATTACHED = slice(71, 75)
+GIA_MARGIN = 75
+MAX_FORCE = 76
+MOMENTUM_RATE = 77
+WIDTH = 78
+
+GRIPPER_CODES: dict[GripperState, int] = {g: i for i, g in enumerate(GripperState)}
+GRIPPER_BY_CODE: tuple[GripperState, ...] = tuple(GripperState)
+PHASE_CODES: dict[Phase, int] = {p: i for i, p in enumerate(Phase)}
+PHASE_BY_CODE: tuple[Phase, ...] = tuple(Phase)
+
+GRIPPER_COLORS: dict[GripperState, tuple[int, int, int]] = {
+    GripperState.OPEN: (250, 210, 60),  # yellow: released
+    GripperState.CLOSING: (250, 140, 30),  # orange
+    GripperState.HOLDING: (40, 200, 80),  # green: holding the rock
+    GripperState.EMPTY: (150, 90, 200),  # purple: closed on nothing
+    GripperState.OPENING: (200, 230, 120),
+    GripperState.FAULT: (230, 40, 40),  # red
+}
+
+
+@dataclass(frozen=True)
+class TruthReading:
+    """What only a simulator knows, for one cycle (world frame, SI units). Plain arrays, no sim types.
+
+    ``foot_force_n`` is the force the terrain (grip and contact) exerts on each foot, drawn as arrows;
+    ``max_hold_force_n`` is the largest gripper hold force, compared with the holding limit;
+    ``momentum_rate_n`` is |dP/dt| = M |a_com| of the whole robot.
+    """
+
+    base_pos_m: np.ndarray  # (3,)
+    base_quat_xyzw: np.ndarray  # (4,)
+    feet_m: np.ndarray  # (4, 3)
+    foot_force_n: np.ndarray  # (4, 3)
+    attached: np.ndarray  # (4,) bool
+    gia_margin_m_s2: float
+    max_hold_force_n: float
+    momentum_rate_n: float
+
+
+TruthProvider = Callable[[], "TruthReading | None"]
+"""Called by the loop thread once per cycle, after the write; returns this cycle's truth or None."""

@@ -1,0 +1,323 @@
+"""The telemetry thread's side: turn a batch of rows and events into Rerun columns.
+
+Everything goes through ``send_columns`` with a ``sim_time`` (duration, s) and a ``tick`` (sequence)
+index; the 3D view is decimated to ``rate_3d_hz`` of sim time. Only this thread touches the recording.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from controller.backend import GripperState
+from controller.runtime.gait import Phase, Transition
+from controller.telemetry import layout as L
+from controller.telemetry.ring import Event
+from controller.telemetry.scene import RobotPoser, plane_quad, terrain_mesh
+from controller.terrain import HeightMap
+
+WORLD_FRAME = "tf#/world"
+BASE_FRAME = "base_link"
+FORCE_ARROW_M_PER_N = 0.1  # 1 N of force is drawn 10 cm long
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The monitor's limits and the grippers' holding limit, drawn beside the signals."""
+
+    lin_m_s2: tuple[float, float, float]  # warn, slow, stop
+    ang_rad_s2: tuple[float, float, float]
+    holding_limit_n: float
+
+
+class RerunLogger:
+    """Logs the static scene once, then batches of rows and events, on one recording."""
+
+    def __init__(self, rec: Any, joint_names: Sequence[str], limbs: Sequence[str], thresholds: Thresholds,
+                 urdf_path: Path, rate_3d_hz: float = 30.0, model: Any = None,
+                 initial_base: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self.rec = rec
+        self.joint_names = tuple(joint_names)
+        self.limbs = tuple(limbs)
+        self.th = thresholds
+        self.urdf_path = Path(urdf_path)
+        self.rate_3d_hz = rate_3d_hz
+        self.model = model  # RobotModel for feet when no truth (own instance: pinocchio data is not shared)
+        self.poser = RobotPoser(self.urdf_path, self.joint_names)
+        pos, quat = initial_base if initial_base is not None else (np.zeros(3), np.array([0, 0, 0, 1.0]))
+        self._base = np.concatenate([np.asarray(pos, float), np.asarray(quat, float)])  # last planned pose
+        self._plan: Any = None
+        self._prev_t = np.nan  # carries across batches
+        self._prev_k3 = -1
+        self._prev_attached: np.ndarray | None = None
+        self.rows_logged = 0
+
+    # ------------------------------------------------------------------ static scene
+    def log_static(self, terrain: HeightMap | None) -> None:
+        import rerun as rr
+        from rerun.urdf import UrdfTree
+
+        rec = self.rec
+        if terrain is not None:
+            m = terrain_mesh(terrain)
+            rec.log("world/terrain", rr.Mesh3D(vertex_positions=m.vertices_m, triangle_indices=m.triangles,
+                                               vertex_colors=m.colors_rgb), static=True)
+        tree = UrdfTree.from_file_path(self.urdf_path, "world",
+                                       static_transform_entity_path="world/hubrobo/tf_static")
+        tree.log_urdf_to_recording(rec)
+        rec.log("world/hubrobo/base_frame", rr.TransformAxes3D(0.08), rr.CoordinateFrame(BASE_FRAME), static=True)
+        for j in self.joint_names:
+            rec.log(f"joints/{j}", rr.SeriesLines(names=["setpoint", "measured"], colors=[[90, 160, 255], [255, 140, 40]],
+                                                  widths=[1.5, 1.0]), static=True)
+        th = self.th
+        rec.log("imu/lin_acc_m_s2", rr.SeriesLines(names=["filtered |a|", "warn", "slow", "stop"],
+                                                   colors=_SIG_COLORS), static=True)
+        rec.log("imu/ang_acc_rad_s2", rr.SeriesLines(names=["filtered |alpha|", "warn", "slow", "stop"],
+                                                     colors=_SIG_COLORS), static=True)
+        rec.log("contact/max_force_n", rr.SeriesLines(names=["max hold force", f"holding limit {th.holding_limit_n:g} N"],
+                                                      colors=[[255, 140, 40], [230, 40, 40]]), static=True)
+        rec.log("stability/gia_margin_m_s2", rr.SeriesLines(names=["GIA margin"]), static=True)
+        rec.log("momentum/rate_n", rr.SeriesLines(names=["|dP/dt| measured"]), static=True)
+        rec.log("momentum/planned_peak", rr.SeriesPoints(names=["planned max |dL/dt| lin (N)", "planned max |dL/dt| ang (N m)"],
+                                                         markers=["circle", "diamond"]), static=True)
+        rec.log("plan/alpha", rr.SeriesLines(names=["alpha"]), static=True)
+        rec.log("loop/timing_s", rr.SeriesLines(names=["lateness", "compute"]), static=True)
+        rec.log("gait/phase", rr.SeriesLines(names=["phase (" + ", ".join(f"{i}={p.value}" for i, p in enumerate(Phase)) + ")"]),
+                static=True)
+        rec.log("monitor/level", rr.SeriesLines(names=["level (0 normal, 1 warn, 2 slow, 3 stop)"]), static=True)
+        rec.log("telemetry/dropped_rows", rr.SeriesLines(names=["dropped telemetry rows"]), static=True)
+
+    # ------------------------------------------------------------------ batches
+    def log_batch(self, rows: np.ndarray, events: list[Event], dropped_rows: int) -> None:
+        """Log ``rows`` (n, WIDTH) and the events up to them."""
+        import rerun as rr
+
+        ok = np.isfinite(rows[:, L.TICK]) & np.isfinite(rows[:, L.T_S])
+        rows = rows[ok]
+        plan_events = [e for e in events if e.kind == "plan"]
+        self._log_text(events)
+        if len(rows) == 0:
+            for e in plan_events:
+                self._log_plan(e)
+                self._plan = e.payload
+            return
+        n = len(rows)
+        t = rows[:, L.T_S]
+        ticks = rows[:, L.TICK].astype(np.int64)
+        idx = [rr.TimeColumn("sim_time", duration=t), rr.TimeColumn("tick", sequence=ticks)]
+        send = self.rec.send_columns
+        scal = rr.Scalars.columns
+        q_meas, q_cmd = rows[:, L.Q_MEAS], rows[:, L.Q_CMD]
+        for j, name in enumerate(self.joint_names):
+            send(f"joints/{name}", idx, scal(scalars=np.stack([q_cmd[:, j], q_meas[:, j]], axis=1)))
+        th = self.th
+        send("imu/lin_acc_m_s2", idx, scal(scalars=np.column_stack([rows[:, L.MON_LIN], np.tile(th.lin_m_s2, (n, 1))])))
+        send("imu/ang_acc_rad_s2", idx, scal(scalars=np.column_stack([rows[:, L.MON_ANG], np.tile(th.ang_rad_s2, (n, 1))])))
+        send("monitor/level", idx, scal(scalars=rows[:, L.MON_LEVEL]))
+        send("gait/phase", idx, scal(scalars=rows[:, L.PHASE]))
+        prev_t = np.concatenate([[self._prev_t], t[:-1]])  # timing in row k is cycle k-1's
+        has_prev = np.isfinite(prev_t) & (ticks > 0)
+        if has_prev.any():
+            send("loop/timing_s", [rr.TimeColumn("sim_time", duration=prev_t[has_prev]),
+                                   rr.TimeColumn("tick", sequence=ticks[has_prev] - 1)],
+                 scal(scalars=rows[has_prev][:, [L.LATENESS_PREV_S, L.COMPUTE_PREV_S]]))
+        self._prev_t = float(t[-1])
+
+        truth = rows[:, L.TRUTH_VALID] > 0.5
+        if truth.any():
+            tidx = [rr.TimeColumn("sim_time", duration=t[truth]), rr.TimeColumn("tick", sequence=ticks[truth])]
+            tr = rows[truth]
+            send("contact/max_force_n", tidx,
+                 scal(scalars=np.column_stack([tr[:, L.MAX_FORCE], np.full(len(tr), th.holding_limit_n)])))
+            send("stability/gia_margin_m_s2", tidx, scal(scalars=tr[:, L.GIA_MARGIN]))
+            send("momentum/rate_n", tidx, scal(scalars=tr[:, L.MOMENTUM_RATE]))
+            self._log_detachments(tr)
+
+        # plans change at event ticks: split the batch into segments with one plan each
+        base = np.empty((n, 7))
+        alpha = np.full(n, np.nan)
+        bounds = [0]
+        for e in plan_events:
+            bounds.append(int(np.searchsorted(ticks, e.tick, side="left")))
+        bounds.append(n)
+        for s_i in range(len(bounds) - 1):
+            if s_i > 0:
+                self._log_plan(plan_events[s_i - 1])
+                self._plan = plan_events[s_i - 1].payload
+            a, b = bounds[s_i], bounds[s_i + 1]
+            if b > a:
+                self._planned(rows[a:b], base[a:b], alpha[a:b])
+        swing = np.isfinite(alpha)
+        if swing.any():
+            send("plan/alpha", [rr.TimeColumn("sim_time", duration=t[swing]), rr.TimeColumn("tick", sequence=ticks[swing])],
+                 scal(scalars=alpha[swing]))
+        base[truth, 0:3] = rows[truth][:, L.BASE_POS]
+        base[truth, 3:7] = rows[truth][:, L.BASE_QUAT]
+        self._log_3d(rows, t, ticks, base, truth)
+        send("telemetry/dropped_rows", [rr.TimeColumn("sim_time", duration=t[-1:]), rr.TimeColumn("tick", sequence=ticks[-1:])],
+             scal(scalars=np.array([float(dropped_rows)])))
+        self.rows_logged += n
+
+    def _planned(self, rows: np.ndarray, base_out: np.ndarray, alpha_out: np.ndarray) -> None:
+        """The base pose the plan predicts and alpha(t), for rows that share one plan."""
+        plan = self._plan
+        phase = rows[:, L.PHASE]
+        tau = np.nan_to_num(rows[:, L.TAU_S])
+        have = np.zeros(len(rows), dtype=bool)
+        if plan is not None:
+            for code, traj in ((L.PHASE_CODES[Phase.SWING], plan.swing), (L.PHASE_CODES[Phase.BASE_MOVE], plan.base_move)):
+                sel = phase == code
+                if not sel.any() or len(traj.base_pos_m) == 0:
+                    continue
+                k = np.clip(np.rint(tau[sel] / traj.dt_s).astype(np.int64), 0, len(traj.base_pos_m) - 1)
+                base_out[sel, 0:3] = traj.base_pos_m[k]
+                base_out[sel, 3:7] = traj.base_quat_xyzw[k]
+                have |= sel
+                if traj is plan.swing:
+                    al = np.asarray(plan.figures.alpha, dtype=float)
+                    if len(al):
+                        alpha_out[sel] = al[np.minimum(k, len(al) - 1)]
+        # rows outside a trajectory keep the last planned pose (forward fill)
+        last = self._base
+        idx = np.where(have, np.arange(len(rows)), -1)
+        np.maximum.accumulate(idx, out=idx)
+        filled = np.where(idx[:, None] >= 0, base_out[np.maximum(idx, 0)], last[None, :])
+        base_out[:] = filled
+        self._base = base_out[-1].copy()
+
+    def _log_3d(self, rows: np.ndarray, t: np.ndarray, ticks: np.ndarray, base: np.ndarray, truth: np.ndarray) -> None:
+        import rerun as rr
+
+        k3 = np.floor(t * self.rate_3d_hz).astype(np.int64)
+        prev = np.concatenate([[self._prev_k3], k3[:-1]])
+        sel = k3 != prev
+        self._prev_k3 = int(k3[-1])
+        if not sel.any():
+            return
+        r, tt, tk, bb, tv = rows[sel], t[sel], ticks[sel], base[sel], truth[sel]
+        F = len(r)
+        J = len(self.joint_names)
+        send = self.rec.send_columns
+        idx = [rr.TimeColumn("sim_time", duration=tt), rr.TimeColumn("tick", sequence=tk)]
+        trans, quats = self.poser.transforms(r[:, L.Q_MEAS])
+        send("world/hubrobo/joint_transforms",
+             [rr.TimeColumn("sim_time", duration=np.repeat(tt, J)), rr.TimeColumn("tick", sequence=np.repeat(tk, J))],
+             rr.Transform3D.columns(translation=trans, quaternion=quats,
+                                    parent_frame=list(self.poser.parent_frames) * F,
+                                    child_frame=list(self.poser.child_frames) * F))
+        quat = bb[:, 3:7]
+        norm = np.linalg.norm(quat, axis=1, keepdims=True)
+        bad = ~np.isfinite(norm[:, 0]) | (norm[:, 0] < 1e-9)
+        quat = np.where(bad[:, None], [0.0, 0.0, 0.0, 1.0], quat / np.where(bad[:, None], 1.0, norm))
+        pos = np.nan_to_num(bb[:, 0:3])
+        send("world/hubrobo/base_pose", idx,
+             rr.Transform3D.columns(translation=pos, quaternion=quat, parent_frame=[WORLD_FRAME] * F,
+                                    child_frame=[BASE_FRAME] * F))
+        feet = r[:, L.FEET].reshape(F, 4, 3).copy()
+        if self.model is not None and not tv.all():
+            for i in np.flatnonzero(~tv):
+                q = np.nan_to_num(r[i, L.Q_MEAS])
+                feet[i] = self.model.feet_in_world(self.model.configuration(q, pos[i], quat[i]))
+        if self.model is not None or tv.any():
+            fsel = tv | (self.model is not None)
+            codes = np.nan_to_num(r[fsel][:, L.GRIPPERS], nan=float(L.GRIPPER_CODES[GripperState.FAULT])).astype(int)
+            codes = np.clip(codes, 0, len(L.GRIPPER_BY_CODE) - 1)
+            colors = np.array([L.GRIPPER_COLORS[L.GRIPPER_BY_CODE[c]] for c in codes.ravel()], dtype=np.uint8)
+            m = int(fsel.sum())
+            send("world/grippers", [rr.TimeColumn("sim_time", duration=tt[fsel]), rr.TimeColumn("tick", sequence=tk[fsel])],
+                 rr.Points3D.columns(positions=feet[fsel].reshape(-1, 3), colors=colors,
+                                     radii=np.full(4 * m, 0.012)).partition([4] * m))
+        if tv.any():
+            m = int(tv.sum())
+            vec = np.nan_to_num(r[tv][:, L.FOOT_FORCE]).reshape(-1, 3) * FORCE_ARROW_M_PER_N
+            send("world/contacts/force_n", [rr.TimeColumn("sim_time", duration=tt[tv]), rr.TimeColumn("tick", sequence=tk[tv])],
+                 rr.Arrows3D.columns(origins=np.nan_to_num(feet[tv].reshape(-1, 3)), vectors=vec).partition([4] * m))
+
+    def _log_detachments(self, tr: np.ndarray) -> None:
+        import rerun as rr
+
+        att = tr[:, L.ATTACHED] > 0.5
+        prev = np.vstack([att[:1] if self._prev_attached is None else self._prev_attached[None], att[:-1]])
+        lost = prev & ~att
+        self._prev_attached = att[-1].copy()
+        if not lost.any():
+            return
+        rows_i, limbs_i = np.nonzero(lost)
+        feet = tr[:, L.FEET].reshape(-1, 4, 3)
+        t = tr[rows_i, L.T_S]
+        ticks = tr[rows_i, L.TICK].astype(np.int64)
+        idx = [rr.TimeColumn("sim_time", duration=t), rr.TimeColumn("tick", sequence=ticks)]
+        self.rec.send_columns("world/detachments", idx,
+                              rr.Points3D.columns(positions=feet[rows_i, limbs_i], colors=np.tile([230, 30, 30], (len(t), 1)),
+                                                  radii=np.full(len(t), 0.025)))
+        texts = [f"DETACHMENT: {self.limbs[l]} lost its grasp (max hold force {tr[r, L.MAX_FORCE]:.3f} N)"
+                 for r, l in zip(rows_i, limbs_i)]
+        self.rec.send_columns("log/faults", idx, rr.TextLog.columns(text=texts, level=["ERROR"] * len(texts)))
+
+    def _log_plan(self, e: Event) -> None:
+        import rerun as rr
+
+        plan = e.payload
+        rec = self.rec
+        rec.set_time("sim_time", duration=e.t_s)
+        rec.set_time("tick", sequence=e.tick)
+        path = np.asarray(plan.swing_path_world_m, dtype=float)
+        if path.ndim == 2 and len(path) >= 2 and np.all(np.isfinite(path)):
+            rec.log("world/plan/swing_path", rr.LineStrips3D([path], colors=[[90, 160, 255]], radii=0.002))
+        foothold = np.asarray(plan.foothold_world_m, dtype=float)
+        if np.all(np.isfinite(foothold)):
+            rec.log("world/plan/foothold", rr.Points3D([foothold], colors=[[90, 160, 255]], radii=0.01))
+        p, nrm = np.asarray(plan.plane_point_m, float), np.asarray(plan.plane_normal, float)
+        if np.all(np.isfinite(p)) and np.all(np.isfinite(nrm)) and np.linalg.norm(nrm) > 0:
+            verts, tris = plane_quad(p, nrm, 0.15)
+            rec.log("world/plan/regression_plane", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris,
+                                                             albedo_factor=[120, 200, 255, 90]))
+        f = plan.figures
+        rec.log("momentum/planned_peak", rr.Scalars([f.max_dlin_n, f.max_dang_nm]))
+        rec.log("log/plan", rr.TextLog(
+            f"step plan {plan.limb}: swing {plan.swing.duration_s:.2f} s, base move {plan.base_move.duration_s:.2f} s, "
+            f"planned max |dL/dt| {f.max_dlin_n:.3g} N / {f.max_dang_nm:.3g} N m, min GIA margin {f.min_gia_margin:.3g}",
+            level="INFO"))
+
+    def _log_text(self, events: list[Event]) -> None:
+        import rerun as rr
+
+        groups: dict[str, tuple[list[float], list[int], list[str], list[str]]] = {}
+        for e in events:
+            if e.kind == "plan":
+                continue
+            entity, text, level = _describe(e)
+            g = groups.setdefault(entity, ([], [], [], []))
+            g[0].append(e.t_s)
+            g[1].append(e.tick)
+            g[2].append(text)
+            g[3].append(level)
+        for entity, (t, k, text, level) in groups.items():
+            self.rec.send_columns(entity, [rr.TimeColumn("sim_time", duration=t), rr.TimeColumn("tick", sequence=k)],
+                                  rr.TextLog.columns(text=text, level=level))
+
+
+_SIG_COLORS = [[60, 160, 255], [240, 200, 40], [250, 130, 30], [230, 40, 40]]
+
+
+def _describe(e: Event) -> tuple[str, str, str]:
+    """(entity, text, level) of a text event."""
+    p = e.payload
+    if e.kind == "transition" and isinstance(p, Transition):
+        bad = p.target in (Phase.FAULT, Phase.ESTOP)
+        level = "ERROR" if bad else "WARN" if p.target is Phase.HOLD else "INFO"
+        return "log/gait", f"step {p.step} {p.limb}: {p.source.value} -> {p.target.value} ({p.cause})", level
+    if e.kind == "monitor":
+        lvl = getattr(p, "level", None)
+        name = getattr(lvl, "name", str(lvl))
+        level = {"NORMAL": "INFO", "WARN": "WARN"}.get(name, "ERROR" if name == "STOP" else "WARN")
+        return ("log/monitor", f"monitor {name}: |a| {getattr(p, 'lin_acc_m_s2', float('nan')):.4g} m/s^2, "
+                f"|alpha| {getattr(p, 'ang_acc_rad_s2', float('nan')):.4g} rad/s^2", level)
+    if e.kind == "fault":
+        return "log/faults", f"device fault: {p}", "ERROR"
+    if e.kind == "plan_error":
+        return "log/faults", f"planning failed: {p}", "ERROR"
+    return "log/telemetry", str(p), "WARN"
