@@ -9,6 +9,7 @@ BENCHES: tuple[str, ...] = (
     "controller.cli.bench_model",
     "controller.cli.bench_bus",
     "controller.cli.bench_sim",
+    "controller.cli.bench_plan",
 )
 
 

@@ -1,0 +1,102 @@
+"""`astroclimb bench plan`: plan the paper's gait on a fractal terrain; time and figures per step.
+
+Every step is planned by RAMP (whose end stance starts the next step) and, from the same start, by
+the paper's baseline, so the reaction figures compare the same stride and step height.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="plan the paper's gait on a fractal terrain: LRST / step times, RAMP vs baseline")
+    add_config_arg(p)
+    add_json_arg(p)
+    p.add_argument("--steps", type=int, default=8, help="steps to plan (default 8: two gait cycles)")
+    p.add_argument("--seed", type=int, default=None, help="terrain seed (default: the config's sim.terrain.seed)")
+    p.set_defaults(func=run)
+
+
+def _terrain(cfg: Any, seed: int):
+    """The config's fractal terrain (sim.fractal); a seeded smooth random field if sim is not installed."""
+    t = cfg.sim.terrain
+    try:
+        from sim.fractal import fractal_heightmap
+    except ImportError:
+        from controller.terrain import HeightMap
+
+        n = int(round(t.size_m / t.resolution_m)) + 1
+        rng = np.random.default_rng(seed)
+        k = np.fft.fftfreq(n)[:, None] ** 2 + np.fft.fftfreq(n)[None, :] ** 2
+        spec = np.fft.fft2(rng.normal(size=(n, n))) * np.where(k > 0, k, np.inf) ** (-(t.hurst + 1) / 2)
+        z = np.real(np.fft.ifft2(spec))
+        z = (z - z.mean()) / (z.std() or 1.0) * t.sigma_m
+        return HeightMap.centred(z, t.resolution_m), "local smooth random field"
+    return fractal_heightmap(t.size_m, t.resolution_m, t.sigma_m, t.hurst, seed), "sim.fractal"
+
+
+def run(args: argparse.Namespace) -> int:
+    from controller.planning.ramp import BaselinePlanner, PlannerParams, RampPlanner, initial_stance, next_limb
+    from controller.robot.model import RobotModel
+
+    cfg = config_of(args)
+    seed = cfg.sim.terrain.seed if args.seed is None else args.seed
+    terrain, source = _terrain(cfg, seed)
+    model = RobotModel(cfg.urdf_path)
+    params = PlannerParams.from_config(cfg)
+    ramp, base = RampPlanner(model, terrain, params), BaselinePlanner(model, terrain, params)
+    start = initial_stance(model, terrain, params, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
+    steps: list[dict[str, Any]] = []
+    limb = None
+    for _ in range(max(1, args.steps)):
+        limb = next_limb(params.order, limb)
+        r = ramp.plan(start, limb)
+        b = base.plan(start, limb)
+        steps.append({"limb": limb, "lrst_time_s": r.figures.lrst_time_s, "plan_time_s": r.figures.plan_time_s,
+                      "baseline_plan_time_s": b.figures.plan_time_s,
+                      "dlin_ramp_n": r.figures.max_dlin_n, "dlin_baseline_n": b.figures.max_dlin_n,
+                      "dang_ramp_nm": r.figures.max_dang_nm, "dang_baseline_nm": b.figures.max_dang_nm,
+                      "swing_height_m": r.figures.swing_height_m, "min_gia_margin": r.figures.min_gia_margin,
+                      "min_gia_margin_baseline": b.figures.min_gia_margin,
+                      "alpha_mean": float(np.mean(r.figures.alpha)), "collision_lift_m": r.collision_lift_m})
+        start = r.end
+    col = lambda k: np.array([s[k] for s in steps])
+    result = {
+        "terrain": source, "seed": seed, "steps_planned": len(steps),
+        "lrst_time_median_s": float(np.median(col("lrst_time_s"))), "lrst_time_max_s": float(col("lrst_time_s").max()),
+        "plan_time_median_s": float(np.median(col("plan_time_s"))), "plan_time_max_s": float(col("plan_time_s").max()),
+        "peak_dlin_ratio": float(col("dlin_ramp_n").max() / col("dlin_baseline_n").max()),
+        "peak_dang_ratio": float(col("dang_ramp_nm").max() / col("dang_baseline_nm").max()),
+        "max_dlin_ramp_n": float(col("dlin_ramp_n").max()), "max_dlin_baseline_n": float(col("dlin_baseline_n").max()),
+        "max_dang_ramp_nm": float(col("dang_ramp_nm").max()),
+        "max_dang_baseline_nm": float(col("dang_baseline_nm").max()),
+        "swing_height_m": float(col("swing_height_m").min()),
+        "min_gia_margin": float(col("min_gia_margin").min()),
+        "min_gia_margin_baseline": float(col("min_gia_margin_baseline").min()),
+        "steps": steps,
+    }
+
+    def human(r: dict[str, Any]) -> str:
+        lines = [f"terrain: {r['terrain']} seed {r['seed']}; {r['steps_planned']} steps; RAMP vs baseline (same start)",
+                 f"{'step':<5}{'limb':<5}{'LRST ms':>9}{'step ms':>9}{'dLlin/dt mN':>14}{'dLang/dt mNm':>15}"
+                 f"{'height mm':>11}{'GIA m/s2':>10}{'lift mm':>9}"]
+        for k, s in enumerate(r["steps"]):
+            lines.append(f"{k + 1:<5}{s['limb']:<5}{s['lrst_time_s'] * 1e3:9.1f}{s['plan_time_s'] * 1e3:9.1f}"
+                         f"{s['dlin_ramp_n'] * 1e3:7.1f}/{s['dlin_baseline_n'] * 1e3:<6.1f}"
+                         f"{s['dang_ramp_nm'] * 1e3:8.2f}/{s['dang_baseline_nm'] * 1e3:<6.2f}"
+                         f"{s['swing_height_m'] * 1e3:11.1f}{s['min_gia_margin']:10.3f}{s['collision_lift_m'] * 1e3:9.1f}")
+        lines.append(f"LRST time median {r['lrst_time_median_s'] * 1e3:.1f} ms, max {r['lrst_time_max_s'] * 1e3:.1f} ms; "
+                     f"step plan median {r['plan_time_median_s'] * 1e3:.1f} ms, max {r['plan_time_max_s'] * 1e3:.1f} ms")
+        lines.append(f"peak dL_lin/dt RAMP/baseline {r['peak_dlin_ratio']:.3f}, dL_ang/dt {r['peak_dang_ratio']:.3f}; "
+                     f"lowest swing height {r['swing_height_m'] * 1e3:.1f} mm; min GIA margin {r['min_gia_margin']:.3f} "
+                     f"(baseline {r['min_gia_margin_baseline']:.3f}) m/s^2")
+        return "\n".join(lines)
+
+    emit(result, args.json, human)
+    return 0

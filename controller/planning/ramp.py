@@ -1,0 +1,363 @@
+"""The step planners the runtime calls: RAMP (the paper's method) and the paper's baseline.
+
+Both implement :class:`controller.planning.step.StepPlanner`. One step = the swing of one limb, then
+the base move of the support phase to the regression-plane stance. Pure: plan() depends only on the
+model, the terrain, the parameters, the start stance and (RAMP only) the previous LRST solution of
+the same limb, used as a warm start that is kept only when it scores better than the default guess.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from controller.config import Config
+from controller.errors import PlanningError
+from controller.planning.baseline import baseline_swing
+from controller.planning.bezier import SwingCurve
+from controller.planning.geometry import quat_to_rot, rot_log
+from controller.planning.limbs import RobotTerms
+from controller.planning.lrst import LrstWeights, SwingProblem, chord_height, optimize_swing
+from controller.planning.momentum import AlphaRule, distribute
+from controller.planning.stance import BasePose, collision_lift_m, interpolate_pose, lower_face_points, stance_pose
+from controller.planning.step import PlanFigures, StanceState, StepPlan, Trajectory
+from controller.robot.describe import LIMBS
+from controller.robot.model import RobotModel
+from controller.terrain import Terrain
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Everything a step planner needs besides the model and terrain (SI units)."""
+
+    order: tuple[str, ...] = ("lh", "rh", "lf", "rf")
+    stride_m: float = 0.08
+    step_height_m: float = 0.04
+    heading_deg: float = 0.0
+    swing_s: float = 1.75
+    base_move_s: float = 1.75
+    nominal_height_m: float = 0.11
+    c1: float = 7.0
+    c2: float = 1.75
+    c3: float = 30.0
+    h_add_m: float = 0.02
+    alpha_mode: str = "auto"
+    alpha_fixed: float = 0.3
+    w_min: float = 1.2e-3
+    w_max: float = 2.5e-3
+    sample_dt_s: float = 0.01  # LRST cost sampling
+    joint_margin_rad: float = math.radians(2.0)
+    dt_s: float = 0.002  # control period: the trajectories' setpoint spacing
+    gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81e-6)
+    holding_force_n: float = 0.9
+    md_dt_s: float = 0.05  # momentum-distribution instants
+    figure_dt_s: float = 0.02  # grid of the predicted figures (momentum rates, GIA margin)
+
+    @classmethod
+    def from_config(cls, cfg: Config, dt_s: float | None = None) -> "PlannerParams":
+        """From a loaded setup; the control period defaults to the loop's."""
+        g, r = cfg.gait, cfg.ramp
+        return cls(order=tuple(g.order), stride_m=g.stride_m, step_height_m=g.step_height_m,
+                   heading_deg=g.heading_deg, swing_s=g.swing_s, base_move_s=g.base_move_s,
+                   nominal_height_m=cfg.stance.height_m, c1=r.c1, c2=r.c2, c3=r.c3, h_add_m=r.h_add_m,
+                   alpha_mode=r.alpha, alpha_fixed=r.alpha_fixed, w_min=r.w_min, w_max=r.w_max,
+                   sample_dt_s=r.sample_dt_s, joint_margin_rad=cfg.robot.joint_limit_margin_rad,
+                   dt_s=dt_s if dt_s is not None else 1.0 / cfg.loop.rate_hz,
+                   gravity_m_s2=tuple(cfg.sim.gravity_m_s2), holding_force_n=cfg.sim.holding_force_n)
+
+
+def next_limb(order: tuple[str, ...], limb: str | None) -> str:
+    """The limb that swings after ``limb`` in the gait order (the first one when ``limb`` is None)."""
+    if limb is None:
+        return order[0]
+    if limb not in order:
+        raise PlanningError(f"limb {limb!r} is not in the gait order {list(order)}")
+    return order[(order.index(limb) + 1) % len(order)]
+
+
+def stance_from_joints(model: RobotModel, joints_rad: np.ndarray, base_pos_m: np.ndarray,
+                       base_quat_xyzw: np.ndarray) -> StanceState:
+    """A StanceState whose feet are where the joints put them (FK)."""
+    q = model.configuration(joints_rad, base_pos_m, base_quat_xyzw)
+    return StanceState(base_pos_m=np.array(base_pos_m, float), base_quat_xyzw=np.array(base_quat_xyzw, float),
+                       joints_rad=np.array(joints_rad, float), feet_world_m=model.feet_in_world(q))
+
+
+def initial_stance(model: RobotModel, terrain: Terrain, params: PlannerParams, foot_x_m: float = 0.14,
+                   foot_y_m: float = 0.14, centre_xy_m: tuple[float, float] = (0.0, 0.0)) -> StanceState:
+    """The nominal stance standing on the terrain: feet on the ground at (+-x, +-y) around the centre,
+    base on the regression plane of those contacts."""
+    h = math.radians(params.heading_deg)
+    fwd, left = np.array([math.cos(h), math.sin(h), 0.0]), np.array([-math.sin(h), math.cos(h), 0.0])
+    signs = {"lf": (1, 1), "lh": (-1, 1), "rh": (-1, -1), "rf": (1, -1)}
+    c = np.array([centre_xy_m[0], centre_xy_m[1], 0.0])
+    feet = np.array([c + signs[l][0] * foot_x_m * fwd + signs[l][1] * foot_y_m * left for l in LIMBS])
+    feet[:, 2] = terrain.height(feet[:, 0], feet[:, 1])
+    pose, _ = stance_pose(feet, params.nominal_height_m, fwd)
+    feet_base = (feet - pose.pos_m) @ pose.rot
+    try:
+        joints = model.ik(feet_base, margin_rad=params.joint_margin_rad)
+    except Exception as exc:  # KinematicsError: name it as a planning failure
+        raise PlanningError(f"initial stance is not reachable: {exc}") from exc
+    return stance_from_joints(model, joints, pose.pos_m, pose.quat_xyzw)
+
+
+def _quintic(tau: np.ndarray) -> np.ndarray:
+    return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
+
+
+def _rates(x: np.ndarray, dt_s: float) -> np.ndarray:
+    """Time derivative of setpoints; exactly zero at the ends (both phases start and stop at rest)."""
+    v = np.gradient(x, dt_s, axis=0)
+    v[0] = 0.0
+    v[-1] = 0.0
+    return v
+
+
+def gia_margins(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com_acc_m_s2: np.ndarray,
+                gravity_m_s2: np.ndarray, mass_kg: float, holding_force_n: float) -> np.ndarray:
+    """:func:`controller.stability.gia_margin` for many instants at once (same definition; tested equal).
+
+    feet (4, 3) and grasping (4,) fixed; com and its acceleration (N, 3).
+    """
+    idx = np.flatnonzero(grasping)
+    n = len(com_m)
+    if idx.size < 2:
+        return np.zeros(n)
+    a_gi = np.asarray(gravity_m_s2, float) - com_acc_m_s2
+    hold = holding_force_n * np.array([0.0, 0.0, -1.0])
+    out = np.full(n, np.inf)
+    for k in range(idx.size):
+        a, b = idx[k], idx[(k + 1) % idx.size]
+        if idx.size == 2 and k == 1:
+            a, b = idx[1], idx[0]
+        nv = np.cross(com_m - feet_m[a], com_m - feet_m[b])
+        nn = np.linalg.norm(nv, axis=1)
+        moment = sum(float(hold @ np.cross(feet_m[b] - feet_m[j], feet_m[a] - feet_m[j]))
+                     for j in idx if j != a and j != b)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m = np.abs(moment / (mass_kg * nn)) - np.einsum("na,na->n", a_gi, nv) / nn
+        out = np.minimum(out, np.where(nn < 1e-15, 0.0, m))
+    return out
+
+
+@dataclass
+class _Swing:
+    """What a planner's swing phase produces, at the control rate."""
+
+    joints: np.ndarray
+    base_pos: np.ndarray
+    base_quat: np.ndarray
+    path: np.ndarray
+    alpha: np.ndarray
+    lrst_time_s: float = 0.0
+
+
+class _PlannerBase(ABC):
+    """The step assembly both planners share; they differ in the swing and the collision lift."""
+
+    name = "base"
+    collision_lift = True
+
+    def __init__(self, model: RobotModel, terrain: Terrain, params: PlannerParams) -> None:
+        self.model = model
+        self.terrain = terrain
+        self.p = params
+        self.terms = RobotTerms(model)
+        self.face = lower_face_points(model.base_box_m, model.base_low_m)
+        self.M = model.total_mass_kg
+        self.g = np.asarray(params.gravity_m_s2, float)
+
+    # ------------------------------------------------------------------ the step
+    def plan(self, start: StanceState, limb: str) -> StepPlan:
+        """The step that swings ``limb`` from ``start``; raises PlanningError if none is feasible."""
+        t0 = time.perf_counter()
+        p, model = self.p, self.model
+        i = model.limb_index(limb)
+        q0 = model.configuration(start.joints_rad, start.base_pos_m, start.base_quat_xyzw)
+        feet = model.feet_in_world(q0)
+        gap = float(np.abs(feet - np.asarray(start.feet_world_m)).max())
+        if gap > 2e-3:
+            raise PlanningError(f"start stance is inconsistent: feet_world_m is {gap * 1e3:.1f} mm from where "
+                                f"the joints put the feet")
+        R0 = quat_to_rot(start.base_quat_xyzw)
+        h = math.radians(p.heading_deg)
+        foothold = feet[i] + p.stride_m * np.array([math.cos(h), math.sin(h), 0.0])
+        foothold[2] = float(self.terrain.height(foothold[0], foothold[1]))
+        new_feet = feet.copy()
+        new_feet[i] = foothold
+        target, plane = stance_pose(new_feet, p.nominal_height_m, R0[:, 0])
+
+        k_sw = max(2, int(math.ceil(p.swing_s / p.dt_s - 1e-9)))
+        t_sw = np.arange(k_sw + 1) * p.dt_s
+        sw = self._swing(start, R0, feet, i, foothold, t_sw)
+
+        post = BasePose(pos_m=sw.base_pos[-1], rot=quat_to_rot(sw.base_quat[-1]), quat_xyzw=sw.base_quat[-1])
+        lift = (collision_lift_m(self.terrain, post, target, self.face, p.h_add_m)
+                if self.collision_lift else 0.0)
+        target = BasePose(pos_m=target.pos_m + np.array([0.0, 0.0, lift]), rot=target.rot, quat_xyzw=target.quat_xyzw)
+        end_joints = self._ik_all(target.pos_m[None], target.rot[None], new_feet, None, "the planned stance")[0]
+
+        k_bm = max(2, int(math.ceil(p.base_move_s / p.dt_s - 1e-9)))
+        tau = np.arange(k_bm + 1) / k_bm
+        bm_pos, bm_quat = interpolate_pose(post, target, _quintic(tau))
+        bm_joints = self._ik_all(bm_pos, quat_to_rot(bm_quat), new_feet, None, "the base move")
+        bm_joints[-1] = end_joints
+
+        swing_traj = Trajectory(dt_s=p.dt_s, joints_rad=sw.joints, joint_vel_rad_s=_rates(sw.joints, p.dt_s),
+                                base_pos_m=sw.base_pos, base_quat_xyzw=sw.base_quat)
+        bm_traj = Trajectory(dt_s=p.dt_s, joints_rad=bm_joints, joint_vel_rad_s=_rates(bm_joints, p.dt_s),
+                             base_pos_m=bm_pos, base_quat_xyzw=bm_quat)
+        end = StanceState(base_pos_m=target.pos_m.copy(), base_quat_xyzw=target.quat_xyzw.copy(),
+                          joints_rad=end_joints.copy(), feet_world_m=new_feet)
+        f_lin, f_ang, gia = self._figures(swing_traj, bm_traj, feet, new_feet, i)
+        height = float(chord_height(sw.path, feet[i], foothold, np.linspace(0, 1, len(sw.path)))[0].max())
+        figures = PlanFigures(max_dlin_n=f_lin, max_dang_nm=f_ang, swing_height_m=height, min_gia_margin=gia,
+                              alpha=sw.alpha, lrst_time_s=sw.lrst_time_s, plan_time_s=time.perf_counter() - t0)
+        return StepPlan(limb=limb, start=start, swing=swing_traj, base_move=bm_traj, end=end,
+                        foothold_world_m=foothold, swing_path_world_m=sw.path, plane_point_m=plane.point_m,
+                        plane_normal=plane.normal, collision_lift_m=lift, figures=figures)
+
+    @abstractmethod
+    def _swing(self, start: StanceState, R0: np.ndarray, feet: np.ndarray, i: int, foothold: np.ndarray,
+               t: np.ndarray) -> _Swing:
+        """The swing phase at the control-rate times ``t``."""
+
+    # ------------------------------------------------------------------ helpers
+    def _ik_all(self, pos: np.ndarray, R: np.ndarray, feet_world: np.ndarray, swing: tuple[int, np.ndarray] | None,
+                what: str) -> np.ndarray:
+        """(K, 12) joints keeping the feet at their world points (the swing foot on its path)."""
+        out = np.empty((len(pos), 12))
+        for j, l in enumerate(LIMBS):
+            target = swing[1] if swing is not None and swing[0] == j else np.broadcast_to(feet_world[j], pos.shape)
+            local = np.einsum("kba,kb->ka", R, target - pos)
+            ang, ok = self.model.limb_ik_batch(l, local, self.p.joint_margin_rad)
+            if not ok.all():
+                k = int(np.flatnonzero(~ok)[0])
+                raise PlanningError(f"{l}: {what} leaves the joint limits (margin "
+                                    f"{math.degrees(self.p.joint_margin_rad):.1f} deg) at sample {k} of {len(pos)}, "
+                                    f"foot at {np.round(local[k], 4).tolist()} m in the base frame")
+            out[:, 3 * j:3 * j + 3] = ang
+        return out
+
+    def _figures(self, swing: Trajectory, bm: Trajectory, feet: np.ndarray, new_feet: np.ndarray, i: int
+                 ) -> tuple[float, float, float]:
+        """Predicted max |dL/dt| of the whole robot over the swing (linear; angular about the CoM, world
+        axes) and the minimum GIA margin over swing and base move, from the planned motion."""
+        p = self.p
+        step = max(1, int(round(p.figure_dt_s / p.dt_s)))
+        margins = []
+        rates_out = []
+        for traj, fixed_feet, grasping in ((swing, feet, np.arange(4) != i), (bm, new_feet, np.ones(4, bool))):
+            K = len(traj.joints_rad)
+            idx = np.unique(np.concatenate([np.arange(0, K, step), [K - 1]]))
+            tt = idx * traj.dt_s
+            q = traj.joints_rad[idx]
+            pos, quat = traj.base_pos_m[idx], traj.base_quat_xyzw[idx]
+            R = quat_to_rot(quat)
+            kins = self.terms.kinematics(q)
+            H_b = self.terms.base_inertia(kins)
+            com_b = self.terms.com_base(kins)
+            qd = np.gradient(q, tt, axis=0)
+            v_w = np.gradient(pos, tt, axis=0)
+            omega = np.zeros((len(tt), 3))
+            for k in range(1, len(tt) - 1):
+                omega[k] = rot_log(R[k - 1].T @ R[k + 1]) / (tt[k + 1] - tt[k - 1])
+            twist = np.concatenate([np.einsum("nba,nb->na", R, v_w), omega], axis=1)
+            L = np.einsum("nab,nb->na", H_b, twist)
+            for j, ch in enumerate(self.terms.chains):
+                L += np.einsum("nab,nb->na", ch.coupling(kins[j]), qd[:, 3 * j:3 * j + 3])
+            lin_w = np.einsum("nab,nb->na", R, L[:, :3])
+            ang_w = np.einsum("nab,nb->na", R, L[:, 3:] - np.cross(com_b, L[:, :3]))
+            dlin = np.gradient(lin_w, tt, axis=0)
+            dang = np.gradient(ang_w, tt, axis=0)
+            rates_out.append((float(np.linalg.norm(dlin, axis=1).max()), float(np.linalg.norm(dang, axis=1).max())))
+            com_w = pos + np.einsum("nab,nb->na", R, com_b)
+            margins.append(gia_margins(fixed_feet, grasping, com_w, dlin / self.M, self.g, self.M, p.holding_force_n))
+        return rates_out[0][0], rates_out[0][1], float(min(m.min() for m in margins))
+
+
+class RampPlanner(_PlannerBase):
+    """The paper's method: LRST swing + momentum distribution + regression-plane stance + collision lift."""
+
+    name = "ramp"
+    collision_lift = True
+
+    def __init__(self, model: RobotModel, terrain: Terrain, params: PlannerParams) -> None:
+        super().__init__(model, terrain, params)
+        self.weights = LrstWeights(params.c1, params.c2, params.c3, params.step_height_m)
+        self.alpha = AlphaRule(params.alpha_mode, params.alpha_fixed, params.w_min, params.w_max)
+        self._warm: dict[int, np.ndarray] = {}
+
+    def _swing(self, start: StanceState, R0: np.ndarray, feet: np.ndarray, i: int, foothold: np.ndarray,
+               t: np.ndarray) -> _Swing:
+        p = self.p
+        T = float(t[-1])
+        chain = self.terms.chains[i]
+        problem = SwingProblem(chain, start.base_pos_m, R0, feet[i], foothold, T, p.sample_dt_s, self.weights,
+                               p.joint_margin_rad)
+        warm = self._warm.get(i)
+        res = optimize_swing(problem, None if warm is None else np.concatenate([feet[i], foothold]) + warm)
+        self._warm[i] = res.free_m - np.concatenate([feet[i], foothold])
+        curve = SwingCurve(res.points_m, T)
+        path = curve.position(t)
+        n_md = max(3, int(round(T / p.md_dt_s)) + 1)
+        t_md = np.linspace(0.0, T, n_md)
+        rule = self.alpha
+        for attempt in range(4):
+            md = distribute(self.terms, i, t_md, curve.position(t_md), curve.velocity(t_md), feet,
+                            start.base_pos_m, start.base_quat_xyzw, rule)
+            pos = CubicSpline(t_md, md.base_pos_m, bc_type="clamped")(t)
+            qs = CubicSpline(t_md, md.base_quat_xyzw, bc_type="clamped")(t)
+            quat = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+            try:
+                joints = self._ik_all(pos, quat_to_rot(quat), feet, (i, path), "the swing")
+                break
+            except PlanningError:
+                if attempt == 3:
+                    raise
+                # less distribution keeps the limbs nearer their stance; the last try is alpha = 0
+                scale = 0.5 ** (attempt + 1) if attempt < 2 else 0.0
+                rule = AlphaRule("fixed", 0.0, p.w_min, p.w_max) if scale == 0.0 else _Scaled(self.alpha, scale)
+        pos[0], quat[0] = start.base_pos_m, start.base_quat_xyzw
+        joints[0] = start.joints_rad
+        alpha = np.interp(t, t_md, md.alpha)
+        return _Swing(joints=joints, base_pos=pos, base_quat=quat, path=path, alpha=alpha, lrst_time_s=res.time_s)
+
+
+@dataclass(frozen=True)
+class _Scaled:
+    """An alpha rule scaled down (the fallback when full distribution leaves the joint limits)."""
+
+    rule: AlphaRule
+    scale: float
+    w_min: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "w_min", self.rule.w_min)
+
+    def __call__(self, w: np.ndarray) -> np.ndarray:
+        return self.scale * self.rule(w)
+
+
+class BaselinePlanner(_PlannerBase):
+    """The paper's baseline: polynomial swing, base still during the swing, no collision lift."""
+
+    name = "baseline"
+    collision_lift = False
+
+    def _swing(self, start: StanceState, R0: np.ndarray, feet: np.ndarray, i: int, foothold: np.ndarray,
+               t: np.ndarray) -> _Swing:
+        T = float(t[-1])
+        path, _ = baseline_swing(feet[i], foothold, self.p.step_height_m, T, t)
+        n = len(t)
+        pos = np.broadcast_to(start.base_pos_m, (n, 3)).copy()
+        quat = np.broadcast_to(start.base_quat_xyzw, (n, 4)).copy()
+        joints = self._ik_all(pos, np.broadcast_to(R0, (n, 3, 3)), feet, (i, path), "the swing")
+        joints[0] = start.joints_rad
+        return _Swing(joints=joints, base_pos=pos, base_quat=quat, path=path, alpha=np.zeros(n))
