@@ -131,6 +131,10 @@ def distribute(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np
         twist = -a[:, None] * np.linalg.solve(A, L_sw[..., None])[..., 0]
         pos, quat = _integrate(np.asarray(t_s, float), np.asarray(base_pos_m, float),
                                np.asarray(base_quat_xyzw, float), twist)
+    R = quat_to_rot(quat)  # joints of the final poses (the last pass computed them on the previous ones)
+    for i, ch in enumerate(terms.chains):
+        target = swing_world_m if i == swing else np.broadcast_to(feet_world_m[i], (n, 3))
+        joints[:, 3 * i:3 * i + 3] = ch.ik(feet_in_base(pos, R, target))[0]
     return MdResult(t_s=np.asarray(t_s, float), base_pos_m=pos, base_quat_xyzw=quat, twist=twist, alpha=a,
                     joints_rad=joints)
 

@@ -102,20 +102,16 @@ def collision_depth_m(terrain: Terrain, pos_m: np.ndarray, quat_xyzw: np.ndarray
 
 
 def collision_lift_m(terrain: Terrain, start: BasePose, target: BasePose, face_base_m: np.ndarray,
-                     h_add_m: float, path_samples: int = 11, max_rounds: int = 4) -> float:
-    """Extra height for ``target`` so the lower face clears the terrain along the base's straight path.
+                     h_add_m: float, path_samples: int = 11) -> float:
+    """Extra height for ``target`` so the base's lower face clears the terrain along the base's path.
 
-    Zero when nothing cuts. Otherwise the largest depth + h_add, repeated (at most ``max_rounds``) while
-    a sample of the path from ``start`` still cuts (the path's early part gets only part of the lift).
+    The lower face at the target's height and attitude is swept over the horizontal path from
+    ``start`` to ``target``; if it cuts the terrain anywhere, the lift is the largest depth + h_add
+    (the paper's rule), else 0.
     """
-    s = np.linspace(0.0, 1.0, path_samples)[1:]
-    lift = 0.0
-    for _ in range(max_rounds):
-        lifted = BasePose(pos_m=target.pos_m + np.array([0.0, 0.0, lift]), rot=target.rot,
-                          quat_xyzw=target.quat_xyzw)
-        pos, quat = interpolate_pose(start, lifted, s)
-        depth = collision_depth_m(terrain, pos, quat, face_base_m)
-        if depth <= 0.0:
-            break
-        lift += depth + h_add_m
-    return lift
+    s = np.linspace(0.0, 1.0, path_samples)
+    pos = target.pos_m + (1.0 - s)[:, None] * np.array([start.pos_m[0] - target.pos_m[0],
+                                                         start.pos_m[1] - target.pos_m[1], 0.0])
+    quat = np.broadcast_to(target.quat_xyzw, (path_samples, 4))
+    depth = collision_depth_m(terrain, pos, quat, face_base_m)
+    return depth + h_add_m if depth > 0.0 else 0.0

@@ -1,0 +1,142 @@
+"""Inertia terms, LRST and momentum distribution, checked against the model (Pinocchio) independently."""
+
+import numpy as np
+import pytest
+
+from controller.planning.baseline import baseline_swing
+from controller.planning.limbs import RobotTerms
+from controller.planning.lrst import LrstWeights, SwingProblem, optimize_swing, swing_rates
+from controller.planning.momentum import AlphaRule, distribute
+from controller.planning.bezier import SwingCurve
+
+MARGIN = np.radians(2.0)
+
+
+@pytest.fixture(scope="module")
+def terms(model):
+    return RobotTerms(model)
+
+
+@pytest.fixture(scope="module")
+def stance(model):
+    feet = model.nominal_feet_base(0.14, 0.14, 0.11)
+    return feet, model.ik(feet)
+
+
+def test_vectorised_terms_equal_the_models_dynamics(model, terms):
+    rng = np.random.default_rng(2)
+    q = rng.uniform(model.lower_rad, model.upper_rad, (4, 12))
+    kins = terms.kinematics(q)
+    H_b = terms.base_inertia(kins)
+    com = terms.com_base(kins)
+    for n in range(4):
+        d = model.dynamics(model.configuration(q[n]))
+        np.testing.assert_allclose(H_b[n], d.H_b, atol=1e-12)
+        np.testing.assert_allclose(com[n], d.com_base_m, atol=1e-12)
+        for i, ch in enumerate(terms.chains):
+            np.testing.assert_allclose(ch.coupling(kins[i])[n], d.H_bm[i], atol=1e-12)
+            np.testing.assert_allclose(kins[i].J[n], d.J_m[i], atol=1e-12)
+
+
+def _problem(terms, feet, limb_index, stride=0.08, height=0.04):
+    start = feet[limb_index]
+    w = LrstWeights(7.0, 1.75, 30.0, height)
+    return SwingProblem(terms.chains[limb_index], np.zeros(3), np.eye(3), start, start + [stride, 0, 0], 1.75,
+                        0.01, w, MARGIN)
+
+
+def test_swing_momentum_rates_are_the_derivative_of_h_bm_times_joint_rates(model, terms, stance):
+    feet, joints = stance
+    i = 1
+    pb = _problem(terms, feet, i)
+    path = pb.path_world(pb.default_guess()[None])[0]
+    f_lin, f_ang = swing_rates(terms.chains[i], path, pb.dt)
+    theta, _ = terms.chains[i].ik(path)
+    theta_dot = np.gradient(theta, pb.dt, axis=0)
+    L = []
+    for k in range(len(path)):
+        q = joints.copy()
+        q[3 * i:3 * i + 3] = theta[k]
+        L.append(model.dynamics(model.configuration(q)).H_bm[i] @ theta_dot[k])
+    L_dot = np.gradient(np.array(L), pb.dt, axis=0)
+    inner = slice(3, -3)
+    np.testing.assert_allclose(f_lin[inner], np.linalg.norm(L_dot[:, :3], axis=1)[inner], rtol=0, atol=0.01 * f_lin.max())
+    np.testing.assert_allclose(f_ang[inner], np.linalg.norm(L_dot[:, 3:], axis=1)[inner], rtol=0, atol=0.01 * f_ang.max())
+
+
+@pytest.mark.parametrize("limb", ["lh", "rf"])
+def test_lrst_stays_in_limits_reaches_the_step_height_and_beats_the_baseline(model, terms, stance, limb):
+    feet, _ = stance
+    i = model.limb_index(limb)
+    pb = _problem(terms, feet, i)
+    res = optimize_swing(pb)
+    t = np.linspace(0, 1.75, 876)
+    path = SwingCurve(res.points_m, 1.75).position(t)
+    _, ok = model.limb_ik_batch(limb, path, MARGIN)
+    assert ok.all()
+    assert res.swing_height_m == pytest.approx(0.04, abs=2e-3)
+    base_path, _ = baseline_swing(feet[i], feet[i] + [0.08, 0, 0], 0.04, 1.75, pb.s * 1.75)
+    base_lin, _ = swing_rates(terms.chains[i], base_path, pb.dt)
+    assert res.max_dlin_n < base_lin.max()
+    assert res.cost <= pb.true_cost(pb.default_guess()) + 1e-12
+
+
+def test_lrst_respects_a_joint_limit_that_the_default_guess_breaks(model, terms, stance):
+    """A long stride forward of a front foot pushes the femur: the optimum must stay inside."""
+    feet, _ = stance
+    i = model.limb_index("lf")
+    pb = _problem(terms, feet, i, stride=0.06, height=0.09)
+    res = optimize_swing(pb)
+    path = SwingCurve(res.points_m, 1.75).position(np.linspace(0, 1.75, 400))
+    _, ok = model.limb_ik_batch("lf", path, MARGIN)
+    assert ok.all()
+
+
+def _swing_momentum(model, joints, pos, quat, dt):
+    """Centroidal momentum (Pinocchio) along sampled joints and base poses; base twist by differences."""
+    import pinocchio as pin
+    pm = model.pinocchio_model
+    qs = [model.configuration(joints[k], pos[k], quat[k]) for k in range(len(joints))]
+    out = []
+    for k in range(1, len(qs) - 1):
+        v = pin.difference(pm, qs[k - 1], qs[k + 1]) / (2 * dt)
+        out.append(model.centroidal_momentum(qs[k], v))
+    return np.array(out)
+
+
+def test_momentum_distribution_lowers_the_total_momentum_of_a_swing(model, terms, stance):
+    feet_b, joints = stance
+    i = 1
+    pb = _problem(terms, feet_b, i)
+    curve = SwingCurve(optimize_swing(pb).points_m, 1.75)
+    t = np.linspace(0, 1.75, 36)
+    feet_w = feet_b.copy()
+    results = {}
+    for a in (0.0, 0.5):
+        md = distribute(terms, i, t, curve.position(t), curve.velocity(t), feet_w, np.zeros(3),
+                        np.array([0, 0, 0, 1.0]), AlphaRule("fixed", a, 1.2e-3, 2.5e-3))
+        L = _swing_momentum(model, md.joints_rad, md.base_pos_m, md.base_quat_xyzw, t[1] - t[0])
+        results[a] = (np.abs(L[:, :3]).max(), md)
+    # the paper's equation leaves out the swing limb's own compensation of the base motion, so the
+    # reduction at alpha = 0.5 is ~20 % here rather than 50 %
+    assert results[0.5][0] < 0.9 * results[0.0][0]
+    md = results[0.5][1]
+    for k in range(len(t)):  # supporting feet stay put in the world (FK of the planned configuration)
+        q = model.configuration(md.joints_rad[k], md.base_pos_m[k], md.base_quat_xyzw[k])
+        got = model.feet_in_world(q)
+        np.testing.assert_allclose(np.delete(got, i, 0), np.delete(feet_w, i, 0), atol=1e-9)
+        np.testing.assert_allclose(got[i], curve.position(t[k:k + 1])[0], atol=1e-9)
+
+
+def test_automatic_alpha_falls_to_zero_as_a_leg_stretches(model):
+    rule = AlphaRule("auto", 0.3, 1.2e-3, 2.5e-3)
+    q = model.ik(model.nominal_feet_base(0.14, 0.14, 0.11))
+    alphas = []
+    for knee in np.linspace(q[2], 0.0, 12):  # straighten the lf knee: the leg goes singular
+        qq = q.copy()
+        qq[2] = knee
+        alphas.append(float(rule(model.dynamics(model.configuration(qq)).manipulability.min())))
+    assert alphas[0] > 0.3
+    assert alphas[-1] == 0.0
+    assert alphas[-2] < alphas[0]
+    assert AlphaRule("fixed", 0.3, 1.2e-3, 2.5e-3)(np.array([0.0, 1.0])).tolist() == [0.3, 0.3]

@@ -1,0 +1,99 @@
+"""The step planners against the runtime contract: continuity, end stances, fixed feet, figures."""
+
+import numpy as np
+import pytest
+
+from controller.errors import PlanningError
+from controller.planning.ramp import (BaselinePlanner, PlannerParams, RampPlanner, gia_margins, initial_stance,
+                                      next_limb)
+from controller.stability import gia_margin
+from controller.terrain import HeightMap
+
+
+def _terrain():
+    n = 201
+    xs = np.linspace(-1.0, 1.0, n)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    return HeightMap.centred(0.01 * np.sin(4 * X) * np.cos(3 * Y), 0.01)
+
+
+@pytest.fixture(scope="module")
+def plans(model):
+    terrain = _terrain()
+    params = PlannerParams()
+    start = initial_stance(model, terrain, params)
+    out = {}
+    for cls in (RampPlanner, BaselinePlanner):
+        out[cls.name] = (start, cls(model, terrain, params).plan(start, "lh"))
+    return out
+
+
+@pytest.mark.parametrize("name", ["ramp", "baseline"])
+def test_plan_starts_at_the_start_and_ends_at_the_end_stance_continuously(plans, name):
+    start, plan = plans[name]
+    np.testing.assert_allclose(plan.swing.joints_rad[0], start.joints_rad, atol=1e-12)
+    np.testing.assert_allclose(plan.swing.base_pos_m[0], start.base_pos_m, atol=1e-12)
+    np.testing.assert_allclose(plan.swing.joints_rad[-1], plan.base_move.joints_rad[0], atol=1e-9)
+    np.testing.assert_allclose(plan.base_move.joints_rad[-1], plan.end.joints_rad, atol=1e-12)
+    np.testing.assert_allclose(plan.base_move.base_pos_m[-1], plan.end.base_pos_m, atol=1e-12)
+    for traj in (plan.swing, plan.base_move):
+        assert traj.duration_s == pytest.approx(1.75, abs=traj.dt_s)
+        assert np.abs(np.diff(traj.joints_rad, axis=0)).max() < 0.01  # no jumps between 2 ms setpoints
+        np.testing.assert_allclose(traj.joint_vel_rad_s[[0, -1]], 0.0)
+    j, v = np.zeros(12), np.zeros(12)
+    plan.swing.sample_into(plan.swing.duration_s, j, v)
+    np.testing.assert_allclose(j, plan.swing.joints_rad[-1])
+
+
+@pytest.mark.parametrize("name", ["ramp", "baseline"])
+def test_supporting_feet_stay_fixed_and_the_swing_lands_on_the_foothold(model, plans, name):
+    start, plan = plans[name]
+    for traj, lo in ((plan.swing, 1), (plan.base_move, 0)):
+        for k in range(0, len(traj.joints_rad), 25):
+            q = model.configuration(traj.joints_rad[k], traj.base_pos_m[k], traj.base_quat_xyzw[k])
+            feet = model.feet_in_world(q)
+            np.testing.assert_allclose(np.delete(feet, lo, 0), np.delete(start.feet_world_m, lo, 0)
+                                       if traj is plan.swing else np.delete(plan.end.feet_world_m, lo, 0), atol=1e-6)
+    end_feet = model.feet_in_world(model.configuration(plan.end.joints_rad, plan.end.base_pos_m, plan.end.base_quat_xyzw))
+    np.testing.assert_allclose(end_feet, plan.end.feet_world_m, atol=1e-6)
+    np.testing.assert_allclose(plan.end.feet_world_m[1], plan.foothold_world_m, atol=1e-12)
+    assert plan.foothold_world_m[0] == pytest.approx(start.feet_world_m[1][0] + 0.08, abs=1e-12)
+
+
+def test_ramp_moves_the_base_during_the_swing_and_baseline_does_not(plans):
+    _, ramp = plans["ramp"]
+    _, base = plans["baseline"]
+    assert np.ptp(ramp.swing.base_pos_m, axis=0).max() > 1e-5
+    assert np.ptp(base.swing.base_pos_m, axis=0).max() == 0.0
+    assert ramp.figures.swing_height_m == pytest.approx(0.04, abs=2e-3)
+    assert ramp.figures.max_dlin_n < base.figures.max_dlin_n
+    assert 0.0 < ramp.figures.min_gia_margin
+    assert np.all((ramp.figures.alpha >= 0) & (ramp.figures.alpha <= 1))
+
+
+def test_unreachable_foothold_is_a_planning_error(model):
+    terrain = _terrain()
+    params = PlannerParams(stride_m=0.2)
+    start = initial_stance(model, terrain, params)
+    with pytest.raises(PlanningError):
+        BaselinePlanner(model, terrain, params).plan(start, "lf")
+
+
+def test_next_limb_follows_the_gait_order():
+    order = ("lh", "rh", "lf", "rf")
+    assert [next_limb(order, l) for l in (None, "lh", "rh", "lf", "rf")] == ["lh", "rh", "lf", "rf", "lh"]
+    with pytest.raises(PlanningError):
+        next_limb(("lh", "rh"), "lf")
+
+
+def test_batched_gia_margin_equals_the_reference(model):
+    rng = np.random.default_rng(5)
+    feet = np.array([[0.14, 0.14, 0.0], [-0.14, 0.14, 0.01], [-0.14, -0.14, 0.0], [0.14, -0.14, -0.01]])
+    com = rng.normal(0, 0.02, (20, 3)) + [0, 0, 0.11]
+    acc = rng.normal(0, 0.05, (20, 3))
+    g = np.array([0, 0, -9.81e-6])
+    for grasp in ([1, 1, 1, 1], [1, 0, 1, 1], [1, 1, 0, 0], [0, 0, 1, 0]):
+        grasp = np.array(grasp, bool)
+        got = gia_margins(feet, grasp, com, acc, g, 2.25, 0.9)
+        ref = [gia_margin(feet, grasp, com[k], acc[k], g, 2.25, 0.9) for k in range(20)]
+        np.testing.assert_allclose(got, ref, atol=1e-12)
