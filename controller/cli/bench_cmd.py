@@ -10,6 +10,7 @@ BENCHES: tuple[str, ...] = (
     "controller.cli.bench_bus",
     "controller.cli.bench_sim",
     "controller.cli.bench_plan",
+    "controller.cli.bench_telemetry",
 )
 
 

@@ -37,7 +37,7 @@ Entity paths (what to look for in the viewer)
 | `momentum/rate_n` | |dP/dt| = M |a_com| (truth) | 1 per cycle with truth |
 | `momentum/planned_peak` | the plan's predicted max |dL/dt| [lin N, ang N m] | 1 per plan |
 | `plan/alpha` | momentum distribution factor alpha(t) along the swing | 1 per swing cycle |
-| `loop/timing_s` | [lateness, compute] of each cycle, s | 1 per cycle (from cycle 0, logged at its own tick) |
+| `loop/timing_s` | [lateness, compute] of each cycle, s, logged at that cycle's tick | cycles - 1 (a cycle's timing is recorded after its hook; the last one is not logged) |
 | `telemetry/dropped_rows` | telemetry rows dropped so far (ring full) | 1 per batch |
 | `log/gait` | gait state transitions with their cause | 1 per transition |
 | `log/monitor` | monitor decisions (level changes) | 1 per decision |

@@ -1,0 +1,86 @@
+"""`--rerun` flags and the composition of a run's telemetry (the CLI is the composition root).
+
+Usage in a command::
+
+    add_rerun_args(parser)
+    ...
+    telemetry = telemetry_from_args(args, controller=ctrl, loop=loop, terrain=heightmap,
+                                    truth=truth_from_ground_truth(gt, world.mass_kg), cfg=cfg)
+    try:
+        loop.run(backend, ctrl, on_cycle=telemetry.on_cycle if telemetry else None)
+    finally:
+        if telemetry:
+            telemetry.close()
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from controller.telemetry import MODES, SinkSpec, Telemetry, Thresholds, TruthReading
+from controller.telemetry.sinks import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
+from controller.terrain import HeightMap
+
+
+def add_rerun_args(parser: argparse.ArgumentParser) -> None:
+    """The telemetry flags; everything off unless ``--rerun`` names a sink."""
+    g = parser.add_argument_group("Rerun telemetry")
+    g.add_argument("--rerun", choices=MODES, default="off",
+                   help="live telemetry: save a .rrd, serve (gRPC, this machine only unless --rerun-bind), "
+                        "web (also the web viewer, which listens on ALL interfaces), connect to a viewer, "
+                        "spawn the desktop viewer (default: off)")
+    g.add_argument("--rerun-path", type=Path, default=None, help="save: the recording file (PATH.rrd)")
+    g.add_argument("--rerun-url", default=None,
+                   help="connect: the viewer's URL, e.g. rerun+http://127.0.0.1:9876/proxy")
+    g.add_argument("--rerun-bind", default=DEFAULT_BIND,
+                   help=f"serve/web: address the gRPC server binds (default {DEFAULT_BIND}: this machine only; "
+                        "0.0.0.0 exposes it to the network)")
+    g.add_argument("--rerun-port", type=int, default=DEFAULT_GRPC_PORT, help=argparse.SUPPRESS)
+    g.add_argument("--rerun-web-port", type=int, default=DEFAULT_WEB_PORT, help=argparse.SUPPRESS)
+
+
+def sink_spec_from_args(args: argparse.Namespace) -> SinkSpec:
+    """The SinkSpec the flags ask for; raises TelemetryError (a one-line message) on a bad combination."""
+    return SinkSpec(mode=args.rerun, path=args.rerun_path, url=args.rerun_url, bind_ip=args.rerun_bind,
+                    grpc_port=getattr(args, "rerun_port", DEFAULT_GRPC_PORT),
+                    web_port=getattr(args, "rerun_web_port", DEFAULT_WEB_PORT))
+
+
+def thresholds_from_config(cfg: Any) -> Thresholds:
+    """Monitor limits and the holding limit from a Config (drawn beside the signals)."""
+    m = cfg.monitor
+    return Thresholds((m.lin_warn_m_s2, m.lin_slow_m_s2, m.lin_stop_m_s2),
+                      (m.ang_warn_rad_s2, m.ang_slow_rad_s2, m.ang_stop_rad_s2), cfg.sim.holding_force_n)
+
+
+def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loop: Any = None,
+                        terrain: HeightMap | None = None, truth: Callable[[], TruthReading | None] | None = None,
+                        cfg: Any = None, announce: Callable[[str], None] | None = print) -> Telemetry | None:
+    """A started Telemetry for the flags, or None for ``--rerun off``. Sink failures are warnings."""
+    spec = sink_spec_from_args(args)
+    if spec.mode == "off":
+        return None
+    thresholds = thresholds_from_config(cfg) if cfg is not None else None
+    return Telemetry(spec, controller=controller, loop=loop, truth=truth, terrain=terrain,
+                     thresholds=thresholds, announce=announce).start()
+
+
+def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], TruthReading | None]:
+    """A truth provider reading ``ground_truth.latest`` (a sim TruthSample), by attribute, without importing sim.
+
+    Foot force = gripper hold force + ground contact force; momentum rate = M |a_com|.
+    """
+
+    def provide() -> TruthReading | None:
+        s = ground_truth.latest
+        if s is None:
+            return None
+        return TruthReading(s.base_pos_m, s.base_quat_xyzw, s.feet_m, s.hold_force_n + s.contact_force_n,
+                            s.attached, s.gia_margin_m_s2, s.max_hold_force_n,
+                            mass_kg * float(np.linalg.norm(s.com_acc_m_s2)))
+
+    return provide

@@ -1,0 +1,390 @@
+"""Rerun telemetry: what a saved recording holds, where servers listen, and that telemetry never
+touches control (failing sinks, a stalled drain thread, odd data).
+
+Runs drive the real Controller and FixedRateLoop against the kinematic fake backend, with a fake
+"truth" provider standing in for the simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import socket
+import subprocess
+import sys
+import time
+import tracemalloc
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from controller.backend import Command, GripperState, ImuSample, RobotState
+from controller.cli.telemetry_args import add_rerun_args, telemetry_from_args, truth_from_ground_truth
+from controller.robot.describe import URDF_PATH
+from controller.runtime.loop import FixedRateLoop
+from controller.telemetry import SinkSpec, Telemetry, TelemetryError, TelemetryWarning, TruthReading
+from controller.telemetry.ring import TelemetryRing
+from controller.telemetry.scene import RobotPoser, terrain_mesh
+from controller.terrain import HeightMap
+
+from .runtime.fakes import FakePlanner
+from .runtime.test_controller import DT, RATE_HZ, make
+
+DETACH_AT_S = 0.6
+
+
+class FakeTruth:
+    """A simulator's truth, scripted: the lh gripper detaches at DETACH_AT_S, forces grow with time."""
+
+    def __init__(self, backend) -> None:
+        self.backend = backend
+        self.calls = 0
+
+    def __call__(self) -> TruthReading:
+        self.calls += 1
+        t = self.backend.t
+        attached = np.array([True, t < DETACH_AT_S, True, True])
+        feet = np.array([[0.14, 0.14, 0.0], [-0.14, 0.14, 0.0], [-0.14, -0.14, 0.0], [0.14, -0.14, 0.0]])
+        return TruthReading(np.array([0.0, 0.0, 0.11]), np.array([0.0, 0.0, 0.0, 1.0]), feet,
+                            np.tile([0.0, 0.0, 0.1 + t], (4, 1)), attached, 0.05 - 0.01 * t, 0.2 + 0.1 * t, 0.01)
+
+
+class AlphaPlanner(FakePlanner):
+    """The fake planner, with a momentum distribution factor alpha(t) along each swing, like RAMP's."""
+
+    def plan(self, start, limb):
+        plan = super().plan(start, limb)
+        alpha = np.linspace(0.0, 1.0, len(plan.swing.joints_rad))
+        return dataclasses.replace(plan, figures=dataclasses.replace(plan.figures, alpha=alpha))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_walk(model, on_cycle_factory=None, steps=2, seconds=4.0):
+    """A short walk; returns (controller, backend, loop, telemetry or None)."""
+    ctrl, backend, worker, _ = make(model, steps=steps, planner=AlphaPlanner(DT))
+    loop = FixedRateLoop(RATE_HZ, paced=False)
+    tel = on_cycle_factory(ctrl, backend, loop) if on_cycle_factory else None
+    try:
+        loop.run(backend, ctrl, max_cycles=int(seconds * RATE_HZ), on_cycle=tel.on_cycle if tel else None)
+    finally:
+        worker.close()
+    return ctrl, backend, loop, tel
+
+
+def temporal_rows(path: Path) -> tuple[dict[str, int], dict[str, int], dict[str, list]]:
+    """Per entity: rows on the timelines, static rows, and the chunks themselves."""
+    rows: dict[str, int] = defaultdict(int)
+    static: dict[str, int] = defaultdict(int)
+    chunks: dict[str, list] = defaultdict(list)
+    for c in RrdReader(path).stream().to_chunks():
+        (static if c.is_static else rows)[c.entity_path] += c.num_rows
+        chunks[c.entity_path].append(c)
+    return rows, static, chunks
+
+
+def column(chunks, name: str) -> list:
+    out: list = []
+    for c in chunks:
+        if c.is_static:
+            continue
+        b = c.to_record_batch()
+        if name in b.schema.names:
+            out.extend(b.column(name).to_pylist())
+    return out
+
+
+# ---------------------------------------------------------------------------------- the recording
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory, model):
+    path = tmp_path_factory.mktemp("rrd") / "walk.rrd"
+    terrain = HeightMap.flat(1.0, 0.005)
+
+    def factory(ctrl, backend, loop):
+        return Telemetry(SinkSpec("save", path=path), controller=ctrl, loop=loop, truth=FakeTruth(backend),
+                         terrain=terrain, announce=None).start()
+
+    ctrl, backend, loop, tel = run_walk(model, factory)
+    stats = tel.close()
+    return path, ctrl, backend, loop, stats
+
+
+def test_a_saved_recording_has_every_time_series_with_one_row_per_cycle(saved_run):
+    path, ctrl, backend, loop, stats = saved_run
+    n = loop.recorder.count
+    assert n == len(backend.commands) and n > 200
+    assert stats.rows_logged == n and stats.rows_dropped == 0 and stats.push_errors == 0
+    rows, _, chunks = temporal_rows(path)
+    for j in ("lf_yaw", "lf_pitch", "lf_knee", "lh_yaw", "rh_knee", "rf_knee"):
+        assert rows[f"/joints/{j}"] == n, j
+    for e in ("/imu/lin_acc_m_s2", "/imu/ang_acc_rad_s2", "/monitor/level", "/gait/phase",
+              "/contact/max_force_n", "/stability/gia_margin_m_s2", "/momentum/rate_n"):
+        assert rows[e] == n, e
+    assert rows["/loop/timing_s"] == n - 1  # cycle k's timing arrives with cycle k+1
+    ticks = sorted(column(chunks["/joints/lf_pitch"], "tick"))
+    assert ticks == list(range(n))
+    # setpoint vs measured: the setpoint is what was commanded in that cycle
+    sp = np.array([v[0] for v in column(chunks["/joints/lh_pitch"], "Scalars:scalars")])
+    assert np.allclose(np.sort(sp), np.sort([c.joint_pos_rad[4] for c in backend.commands]))
+    limit = {tuple(v)[1] for v in column(chunks["/contact/max_force_n"], "Scalars:scalars")}
+    assert limit == {0.9}
+    thresholds = column(chunks["/imu/lin_acc_m_s2"], "Scalars:scalars")[0][1:]
+    lim = ctrl.monitor.limits
+    assert thresholds == [lim.lin_warn_m_s2, lim.lin_slow_m_s2, lim.lin_stop_m_s2]
+    swing_cycles = sum(1 for c in column(chunks["/gait/phase"], "Scalars:scalars") if c == [3.0])
+    assert rows["/plan/alpha"] == swing_cycles > 0  # only swing cycles carry alpha
+    alpha = [v[0] for v in column(chunks["/plan/alpha"], "Scalars:scalars")]
+    assert min(alpha) >= 0.0 and max(alpha) > 0.9
+
+
+def test_a_saved_recording_has_the_3d_scene_decimated_to_about_30_hz(saved_run):
+    path, ctrl, backend, loop, _ = saved_run
+    rows, static, _ = temporal_rows(path)
+    duration_s = backend.t - 1.0 / RATE_HZ
+    frames = rows["/world/hubrobo/base_pose"]
+    assert abs(frames - duration_s * 30.0) <= 2
+    assert rows["/world/hubrobo/joint_transforms"] == 12 * frames
+    assert rows["/world/grippers"] == frames
+    assert rows["/world/contacts/force_n"] == frames
+    assert static["/world/terrain"] == 1
+    assert static["/world/hubrobo/tf_static"] == 16
+    assert static["/world/hubrobo/base_frame"] == 1
+    assert static["/world/hubrobo/visual_geometries/lf_tibia/visual_0"] >= 1
+    plans = sum(1 for t in ctrl.machine.transitions if t.target.value == "release")
+    assert plans == 2
+    for e in ("/world/plan/swing_path", "/world/plan/regression_plane", "/world/plan/foothold", "/log/plan"):
+        assert rows[e] == plans, e
+    assert rows["/world/detachments"] == 1  # lh let go once
+
+
+def test_a_saved_recording_has_the_text_log(saved_run):
+    path, ctrl, *_ = saved_run
+    rows, _, chunks = temporal_rows(path)
+    assert rows["/log/gait"] == len(ctrl.machine.transitions) > 0
+    texts = [t[0] for t in column(chunks["/log/gait"], "TextLog:text")]
+    assert any("swing -> grasp" in t for t in texts)
+    faults = [t[0] for t in column(chunks["/log/faults"], "TextLog:text")]
+    assert any("DETACHMENT: lh" in t for t in faults)
+
+
+# ---------------------------------------------------------------------------------- sinks
+def _listeners(port: int) -> set[str]:
+    """Local addresses in LISTEN state on ``port`` (IPv4 and IPv6), from /proc/net/tcp*."""
+    found: set[str] = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            parts = line.split()
+            local, state = parts[1], parts[3]
+            addr, p = local.split(":")
+            if int(p, 16) == port and state == "0A":
+                found.add(addr)
+    return found
+
+
+def test_serve_listens_on_127_0_0_1_only_and_prints_the_url():
+    port = free_port()
+    said: list[str] = []
+    tel = Telemetry(SinkSpec("serve", grpc_port=port), announce=said.append).start()
+    try:
+        assert tel.wait_ready(10)
+        assert tel.status.active
+        deadline = time.monotonic() + 5
+        while not _listeners(port) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _listeners(port) == {"0100007F"}  # 127.0.0.1, nothing on 0.0.0.0 or ::
+        assert tel.url == f"rerun+http://127.0.0.1:{port}/proxy"
+        assert any(tel.url in s for s in said)
+    finally:
+        tel.close()
+
+
+def test_connect_to_a_closed_port_warns_quickly_and_leaves_control_unchanged(model):
+    _, plain, _, _ = run_walk(model)
+    port = free_port()  # nobody listens here
+
+    def factory(ctrl, backend, loop):
+        return Telemetry(SinkSpec("connect", url=f"rerun+http://127.0.0.1:{port}/proxy"), controller=ctrl,
+                         loop=loop, truth=FakeTruth(backend), announce=None).start()
+
+    t0 = time.perf_counter()
+    with pytest.warns(TelemetryWarning, match="no viewer answers"):
+        _, backend, loop, tel = run_walk(model, factory)
+        stats = tel.close()
+    assert time.perf_counter() - t0 < 4.0  # rerun's own connect would block ~5 s
+    assert not stats.sink_active and stats.rows_discarded == loop.recorder.count
+    assert len(backend.commands) == len(plain.commands)
+    for a, b in zip(backend.commands, plain.commands):
+        assert np.array_equal(a.joint_pos_rad, b.joint_pos_rad) and a.grippers == b.grippers
+
+
+def test_spawn_without_a_display_is_a_warning(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.warns(TelemetryWarning, match="spawn|display|viewer"):
+        tel = Telemetry(SinkSpec("spawn", grpc_port=free_port()), announce=None).start()
+        assert tel.wait_ready(5)
+        stats = tel.close()
+    assert not stats.sink_active
+
+
+def test_save_to_an_unwritable_path_is_a_warning(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.warns(TelemetryWarning):
+        tel = Telemetry(SinkSpec("save", path=blocker / "sub" / "run.rrd"), announce=None).start()
+        stats = tel.close()
+    assert not stats.sink_active
+
+
+# ---------------------------------------------------------------------------------- the ring
+def _state(t: float, q: np.ndarray | None = None) -> RobotState:
+    q = np.zeros(12) if q is None else q
+    return RobotState(t, q, np.zeros(12), np.zeros(12), ImuSample(np.zeros(3), np.zeros(3)), (GripperState.HOLDING,) * 4)
+
+
+def test_a_stalled_drain_drops_newest_rows_counts_them_and_keeps_memory_bounded(tmp_path):
+    tel = Telemetry(SinkSpec("save", path=tmp_path / "stalled.rrd"), capacity=64, batch_period_s=60.0,
+                    announce=None).start()
+    assert tel.wait_ready(10)
+    cmd = Command(np.zeros(12))
+    tel.on_cycle(0, _state(0.0), cmd)
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    for k in range(1, 5000):
+        tel.on_cycle(k, _state(k * 0.002), cmd)
+    grown = sum(s.size_diff for s in tracemalloc.take_snapshot().compare_to(before, "filename"))
+    tracemalloc.stop()
+    assert grown < 64_000  # the states built above come and go; the ring itself does not grow
+    assert tel.ring.pending == 64 and tel.ring.dropped == 5000 - 64
+    with pytest.warns(TelemetryWarning, match="dropped 4936 of 5000"):
+        stats = tel.close()
+    assert stats.rows_logged == 64 and stats.rows_dropped == 4936
+    rows, _, chunks = temporal_rows(tmp_path / "stalled.rrd")
+    assert sorted(column(chunks["/joints/lf_yaw"], "tick")) == list(range(64))  # the oldest were kept
+
+
+def test_the_ring_hands_rows_back_in_order_across_the_wrap():
+    ring = TelemetryRing(8, 2)
+    out = np.empty((8, 2))
+    got: list[float] = []
+    for k in range(30):
+        slot = ring.slot()
+        assert slot is not None
+        slot[:] = (k, -k)
+        ring.commit()
+        if k % 3 == 2:
+            n = ring.drain(out)
+            got.extend(out[:n, 0])
+    n = ring.drain(out)
+    got.extend(out[:n, 0])
+    assert got == list(range(30)) and ring.dropped == 0
+
+
+def test_push_never_raises_on_odd_data_and_nan_is_logged_as_nan(tmp_path):
+    path = tmp_path / "odd.rrd"
+    tel = Telemetry(SinkSpec("save", path=path), announce=None).start()
+    cmd = Command(np.zeros(12))
+    q = np.zeros(12)
+    q[3] = np.nan
+    tel.on_cycle(0, _state(0.0, q), cmd)
+    tel.on_cycle(1, _state(0.002, np.full(12, np.inf)), cmd)
+    tel.on_cycle(2, _state(0.004, np.zeros(11)), cmd)  # wrong length
+    tel.on_cycle(3, RobotState(0.006, None, None, None, None, ()), cmd)  # type: ignore[arg-type]
+    tel.on_cycle(4, _state(float("nan")), cmd)  # no usable time: skipped, not a crash
+    tel.on_cycle(5, _state(0.010), Command(np.full(12, np.nan)))
+    with pytest.warns(TelemetryWarning, match="could not be recorded"):
+        stats = tel.close()
+    assert stats.push_errors == 2
+    rows, _, chunks = temporal_rows(path)
+    assert rows["/joints/lh_yaw"] == 3  # cycles 0, 1, 5
+    values = column(chunks["/joints/lh_yaw"], "Scalars:scalars")
+    assert any(np.isnan(v[1]) for v in values)
+
+
+# ---------------------------------------------------------------------------------- geometry
+def test_the_terrain_mesh_is_decimated_and_spans_the_map():
+    rng = np.random.default_rng(1)
+    hm = HeightMap.centred(rng.normal(0, 0.01, (257, 257)), 0.005)
+    m = terrain_mesh(hm)
+    assert len(m.triangles) <= 20_000 and m.stride > 1
+    x0, x1, y0, y1 = hm.extent_m
+    assert np.isclose(m.vertices_m[:, 0].min(), x0) and np.isclose(m.vertices_m[:, 0].max(), x1)
+    assert np.isclose(m.vertices_m[:, 1].min(), y0) and np.isclose(m.vertices_m[:, 1].max(), y1)
+    assert m.triangles.max() < len(m.vertices_m)
+    assert np.allclose(m.vertices_m[:, 2], hm.height(m.vertices_m[:, 0], m.vertices_m[:, 1]))
+
+
+def test_joint_transforms_match_rerun_s_own_urdf_kinematics(model):
+    from rerun.urdf import UrdfTree
+
+    poser = RobotPoser(URDF_PATH, tuple(model.joint_names))
+    q = np.random.default_rng(2).uniform(-0.5, 0.5, (3, 12))
+    trans, quats = poser.transforms(q)
+    tree = UrdfTree.from_file_path(URDF_PATH)
+    for f in range(3):
+        for j, name in enumerate(model.joint_names):
+            ref = tree.get_joint_by_name(name).compute_transform(q[f, j], clamp=False)
+            ref_q = np.array(ref.quaternion.as_arrow_array().to_pylist()[0])
+            ref_t = np.array(ref.translation.as_arrow_array().to_pylist()[0])
+            assert abs(abs(ref_q @ quats[f * 12 + j]) - 1.0) < 1e-6
+            assert np.allclose(ref_t, trans[f * 12 + j], atol=1e-6)
+
+
+# ---------------------------------------------------------------------------------- flags and bench
+def _args(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_rerun_args(p)
+    return p.parse_args(list(argv))
+
+
+def test_flags_default_off_and_a_save_without_a_path_is_an_error(tmp_path):
+    assert telemetry_from_args(_args()) is None
+    with pytest.raises(TelemetryError, match="--rerun-path"):
+        telemetry_from_args(_args("--rerun", "save"))
+    with pytest.raises(TelemetryError, match="--rerun-url"):
+        telemetry_from_args(_args("--rerun", "connect"))
+    tel = telemetry_from_args(_args("--rerun", "save", "--rerun-path", str(tmp_path / "a.rrd")), announce=None)
+    assert tel is not None and tel.spec.bind_ip == "127.0.0.1"
+    tel.close()
+    assert (tmp_path / "a.rrd").stat().st_size > 0
+
+
+def test_the_ground_truth_adapter_reads_plain_attributes():
+    class Sample:
+        base_pos_m = np.zeros(3)
+        base_quat_xyzw = np.array([0, 0, 0, 1.0])
+        feet_m = np.zeros((4, 3))
+        hold_force_n = np.ones((4, 3))
+        contact_force_n = np.ones((4, 3))
+        attached = np.ones(4, bool)
+        gia_margin_m_s2 = 0.1
+        max_hold_force_n = 0.5
+        com_acc_m_s2 = np.array([0.0, 3.0, 4.0])
+
+    class GT:
+        latest = Sample()
+
+    r = truth_from_ground_truth(GT(), 2.0)()
+    assert r is not None and r.momentum_rate_n == 10.0 and np.all(r.foot_force_n == 2.0)
+
+
+def test_bench_telemetry_reports_push_cost_and_drain_throughput():
+    out = subprocess.run([sys.executable, "-m", "controller.cli", "bench", "telemetry", "--json", "--rows", "300"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert 0 < r["push_p50_s"] <= r["push_p99_s"] < 0.01
+    assert r["rows_logged"] == 300 and r["rows_dropped"] == 0
+    assert r["drain_rows_per_s"] > 1000
