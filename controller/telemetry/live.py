@@ -61,7 +61,7 @@ class Telemetry:
                  truth: TruthProvider | None = None, terrain: HeightMap | None = None,
                  thresholds: Thresholds | None = None, joint_names: tuple[str, ...] | None = None,
                  limbs: tuple[str, ...] = ("lf", "lh", "rh", "rf"), urdf_path: Path = URDF_PATH,
-                 capacity: int = 8192, batch_period_s: float = 0.05, rate_3d_hz: float = 30.0,
+                 capacity: int = 8192, batch_period_s: float = 0.1, rate_3d_hz: float = 30.0,
                  app_id: str = "astroclimb", announce: Callable[[str], None] | None = print,
                  feet_from_model: bool = True) -> None:
         self.spec = spec

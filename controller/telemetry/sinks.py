@@ -14,7 +14,7 @@ import socket
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import urlparse
+from urllib.parse import quote, urlparse
 
 from controller.errors import AstroclimbError
 
@@ -144,7 +144,7 @@ def open_sink(rec: "object", spec: SinkSpec) -> SinkStatus:
                                        f"(the gRPC server still runs at {st.url})")
                     return st
                 rr.serve_web_viewer(web_port=spec.web_port, open_browser=False, connect_to=st.url)
-                st.web_url = f"http://127.0.0.1:{spec.web_port}/?url={st.url}"
+                st.web_url = f"http://127.0.0.1:{spec.web_port}/?url={quote(st.url, safe='')}"
                 st.warnings.append(
                     f"rerun: the web viewer listens on ALL interfaces (0.0.0.0:{spec.web_port}); anyone who can "
                     f"reach this machine can load the viewer page. Open {st.web_url}")
