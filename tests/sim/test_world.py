@@ -304,3 +304,17 @@ def test_bad_world_parameters_raise_sim_error():
 def test_a_terrain_too_small_for_the_stance_is_refused():
     with pytest.raises(SimError):
         World(fractal_heightmap(0.64, 0.005, 0.03, 0.8, 1), foot_x_m=0.4, foot_y_m=0.4)
+
+
+def test_at_one_g_ground_friction_on_the_feet_opposes_a_sideways_push():
+    w = World(HeightMap.flat(0.6, 0.01), WorldParams(gravity_m_s2=ONE_G), grasped=False)
+    try:
+        w.step(1000)
+        for i in range(4):
+            w.set_test_force(i, np.array([1.0, 0.0, 0.0]))
+        w.step(300)
+        feet, _ = w.contact_forces_n()
+        assert feet[:, 0].sum() == pytest.approx(-4.0, rel=0.05)  # static friction: 4 N back
+        assert np.linalg.norm(w.base_twist()[0]) < 1e-3
+    finally:
+        w.close()
