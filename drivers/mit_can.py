@@ -62,6 +62,24 @@ def pack_command(r: MitRanges, p_rad: float, v_rad_s: float, kp: float, kd: floa
                   ((kdu & 0xF) << 4) | (t >> 8), t & 0xFF))
 
 
+def pack_command_into(buf: bytearray, r: MitRanges, p_rad: float, v_rad_s: float, kp: float, kd: float,
+                      t_nm: float) -> None:
+    """:func:`pack_command` into an existing 8-byte buffer (the control loop's path: no new objects)."""
+    p = float_to_uint(p_rad, -r.p_max_rad, r.p_max_rad, 16)
+    v = float_to_uint(v_rad_s, -r.v_max_rad_s, r.v_max_rad_s, 12)
+    kpu = float_to_uint(kp, 0.0, r.kp_max, 12)
+    kdu = float_to_uint(kd, 0.0, r.kd_max, 12)
+    t = float_to_uint(t_nm, -r.t_max_nm, r.t_max_nm, 12)
+    buf[0] = p >> 8
+    buf[1] = p & 0xFF
+    buf[2] = v >> 4
+    buf[3] = ((v & 0xF) << 4) | (kpu >> 8)
+    buf[4] = kpu & 0xFF
+    buf[5] = kdu >> 4
+    buf[6] = ((kdu & 0xF) << 4) | (t >> 8)
+    buf[7] = t & 0xFF
+
+
 def unpack_command(r: MitRanges, data: bytes) -> tuple[float, float, float, float, float]:
     """Inverse of :func:`pack_command` (what a motor, or its emulator, decodes)."""
     p = data[0] << 8 | data[1]

@@ -7,9 +7,9 @@ dataclasses or raises :class:`HardwareConfigError` with one line naming the file
 
 Layout (see ``controller/configs/hubrobo_hardware.toml``)::
 
-    [hardware]                     retries, max_missed_cycles, health_every
+    [hardware]                     retries, max_missed_cycles, health_every, probe_every
     [hardware.buses.NAME]          port, baud_bps, latency_s, return_delay_s, margin_s
-    [hardware.can.NAME]            interface, channel, bitrate_bps, master_id, timeout_s
+    [hardware.can.NAME]            interface, channel, bitrate_bps, master_id, timeout_s, reply_wait_s
     [hardware.joints.lf_yaw]       kind = "dynamixel": bus, id, model, zero_ticks, direction, min_rad, max_rad
                                    kind = "mit": can, can_id, model, kp, kd, zero_rad, direction, min_rad, max_rad
     [hardware.grippers.lf]         bus, id, model, zero_ticks, direction, open_rad, closed_rad,
@@ -34,6 +34,7 @@ JOINT_NAMES: tuple[str, ...] = tuple(f"{limb}_{role}" for limb in LIMBS for role
 
 DXL_MODELS = ("XM430-W350", "XM430-W210", "XL430-W250")
 MIT_MODELS = ("AK80-6", "AK70-10", "AK10-9")
+MIT_P_MAX_RAD = 12.5  # the position range of every MIT model above (drivers.mit_can.MIT_MODELS)
 DXL_BAUDS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
 
 
@@ -58,7 +59,8 @@ class CanSetup:
     channel: str = "can0"
     bitrate_bps: int = 1_000_000
     master_id: int = 0
-    timeout_s: float = 0.01  # a motor silent this long is a fault
+    timeout_s: float = 0.01  # start-up: how long each motor may take to answer enter/exit motor mode
+    reply_wait_s: float = 0.002  # per cycle: the longest a read waits for replies after the last command
 
 
 @dataclass(frozen=True)
@@ -127,8 +129,9 @@ class HardwareSetup:
     grippers: tuple[GripperSetup, ...]
     imu: ImuSetup | None
     retries: int = 2
-    max_missed_cycles: int = 25
+    max_missed_cycles: int = 25  # a device silent this many cycles in a row is fatal and is no longer waited for
     health_every: int = 50
+    probe_every: int = 50  # a fatal, silent device is probed (ping / exit motor mode, no wait) every N cycles
 
     def bus(self, name: str) -> BusSetup:
         return next(b for b in self.buses if b.name == name)
@@ -197,9 +200,10 @@ class _Table:
         return self.int("direction", -1, 1, 1, choices=(-1, 1))
 
 
-_TOP = ("retries", "max_missed_cycles", "health_every", "buses", "can", "joints", "grippers", "imu")
+_TOP = ("retries", "max_missed_cycles", "health_every", "probe_every", "buses", "can", "joints", "grippers",
+        "imu")
 _BUS = ("port", "baud_bps", "latency_s", "return_delay_s", "margin_s")
-_CAN = ("interface", "channel", "bitrate_bps", "master_id", "timeout_s")
+_CAN = ("interface", "channel", "bitrate_bps", "master_id", "timeout_s", "reply_wait_s")
 _JOINT = ("kind", "bus", "can", "id", "can_id", "model", "zero_ticks", "zero_rad", "direction", "min_rad",
           "max_rad", "kp", "kd")
 _GRIPPER = ("bus", "id", "model", "zero_ticks", "direction", "open_rad", "closed_rad", "current_limit_a",
@@ -233,7 +237,8 @@ def parse_hardware(table: Mapping[str, Any] | None, source: str = "<hardware>") 
         c = _Table(raw, source, f"hardware.can.{name}", _CAN)
         cans.append(CanSetup(name, c.str("interface", "socketcan"), c.str("channel", "can0"),
                              c.int("bitrate_bps", 10_000, 1_000_000, 1_000_000), c.int("master_id", 0, 0x7FF, 0),
-                             c.float("timeout_s", 0.0005, 1.0, 0.01, "s")))
+                             c.float("timeout_s", 0.0005, 1.0, 0.01, "s"),
+                             c.float("reply_wait_s", 0.0, 1.0, 0.002, "s")))
     bus_names = [b.name for b in buses]
     can_names = [c.name for c in cans]
 
@@ -285,8 +290,12 @@ def parse_hardware(table: Mapping[str, Any] | None, source: str = "<hardware>") 
             can = which(j, "can", can_names, "can")
             can_id = j.int("can_id", 1, 0x7FF)
             claim(j, "can", can, can_id, "can_id")
+            zero_rad = j.float("zero_rad", -MIT_P_MAX_RAD, MIT_P_MAX_RAD, 0.0, "rad")
+            if max(abs(lo + zero_rad), abs(hi + zero_rad)) > MIT_P_MAX_RAD:  # motor p = direction (q + zero_rad)
+                raise j.fail("zero_rad", f"an offset that keeps min_rad..max_rad + zero_rad within "
+                                         f"+-{MIT_P_MAX_RAD:g} rad (the MIT position range)", zero_rad)
             joints.append(JointSetup(name, kind, j.str("model", "AK80-6", MIT_MODELS), can_id, can,
-                                     j.direction(), 2048, j.float("zero_rad", -12.5, 12.5, 0.0, "rad"), lo, hi,
+                                     j.direction(), 2048, zero_rad, lo, hi,
                                      j.float("kp", 0.0, 500.0, 20.0, "N m/rad"), j.float("kd", 0.0, 5.0, 0.5, "N m s/rad")))
 
     grippers = []
@@ -335,6 +344,7 @@ def parse_hardware(table: Mapping[str, Any] | None, source: str = "<hardware>") 
         if not buses:
             raise HardwareConfigError(f"{source}: hardware.buses", "missing: Dynamixel joints need a bus")
     setup = HardwareSetup(source, tuple(buses), tuple(cans), tuple(joints), tuple(grippers), imu, retries,
-                          top.int("max_missed_cycles", 1, 10_000, 25), top.int("health_every", 1, 100_000, 50))
+                          top.int("max_missed_cycles", 1, 10_000, 25), top.int("health_every", 1, 100_000, 50),
+                          top.int("probe_every", 1, 100_000, 50))
     assert len(setup.joints) == N_JOINTS
     return setup

@@ -91,6 +91,19 @@ class DynamixelBus:
         self.tx_packets = 0
         self.timeouts = 0
         self.corrupt = 0
+        # bus-time accounting (what a cycle costs on the wire and in waiting, independent of the host clock)
+        self.tx_bytes = 0
+        self.rx_bytes = 0
+        self.expired_waits = 0  # receives that ran to their deadline (someone did not answer)
+        self.expired_wait_s = 0.0  # the timeouts those receives waited out
+
+    def wire_time_s(self) -> float:
+        """Wire time of every byte sent and received so far (10 bits per byte at the baud rate)."""
+        return (self.tx_bytes + self.rx_bytes) * 10.0 / self.baud_bps
+
+    def bus_time_s(self) -> float:
+        """Wire time plus the timeouts waited out: what the bus has cost the loop so far."""
+        return self.wire_time_s() + self.expired_wait_s
 
     # ------------------------------------------------------------------ port
     def open(self) -> "DynamixelBus":
@@ -145,6 +158,7 @@ class DynamixelBus:
             raise
         self.rx.clear()
         self.tx_packets += 1
+        self.tx_bytes += len(packet)
 
     def _set_timeout(self, port: Any, timeout_s: float) -> None:
         if self._timeout_set != timeout_s and hasattr(port, "timeout"):
@@ -170,6 +184,8 @@ class DynamixelBus:
             if len(got) >= want:
                 return got
             if time.monotonic() >= deadline:
+                self.expired_waits += 1
+                self.expired_wait_s += timeout_s
                 if len(rx):  # a garbled header holds the stream: give up on it, look behind it
                     self.corrupt += 1
                     while len(rx):
@@ -187,6 +203,28 @@ class DynamixelBus:
             if chunk:
                 rx.feed(chunk)
                 remaining -= len(chunk)
+                self.rx_bytes += len(chunk)
+
+    def collect(self, ids: Sequence[int]) -> dict[int, Packet]:
+        """Status packets from ``ids`` already waiting in the port, without waiting for more (the answer
+        to a request sent earlier without a wait, e.g. :meth:`send_ping`). Call it before the next send,
+        which drops whatever is waiting."""
+        port = self._need_port()
+        try:
+            waiting = int(getattr(port, "in_waiting", 0) or 0)
+            chunk = port.read(waiting) if waiting else b""
+        except (OSError, ValueError) as exc:
+            raise PortError(f"port {self.port_name}", f"read failed ({exc})") from exc
+        if chunk:
+            self.rx.feed(chunk)
+            self.rx_bytes += len(chunk)
+        got: dict[int, Packet] = {}
+        pkt = self.rx.next_packet()
+        while pkt is not None:
+            if pkt.is_status and pkt.id in ids:
+                got[pkt.id] = pkt
+            pkt = self.rx.next_packet()
+        return got
 
     # ------------------------------------------------------------------ single-device calls
     def _transact(self, dev_id: int, packet: bytes, rx_data: int, what: str) -> Packet:
@@ -223,6 +261,10 @@ class DynamixelBus:
             raise HardwareAlertError(self.device(pkt.id), hw,
                                      f"{what}: hardware alert: {text}"
                                      f"{f' (status 0x{hw:02X})' if hw is not None else ''}; reboot clears it")
+
+    def send_ping(self, dev_id: int) -> None:
+        """Send a Ping and do not wait: its reply is picked up later by :meth:`collect`."""
+        self.send(proto.ping(dev_id))
 
     def ping(self, dev_id: int) -> PingReply:
         pkt = self._transact(dev_id, proto.ping(dev_id), 3, "ping")
@@ -351,8 +393,9 @@ class DynamixelBus:
 
 class CycleIO:
     """The per-cycle exchange for a fixed list of servos: one Sync Write of one value each, one Sync
-    Read of one contiguous block each. Packets are preallocated; results land in ``data``/``errors``/
-    ``fresh`` (index = position in ``ids``)."""
+    Read of one contiguous block each. Packets are preallocated (and rebuilt only when the set of
+    servos written or read changes); results land in ``data``/``errors``/``fresh`` (index = position
+    in ``ids``). :meth:`set_active` leaves servos out of the Sync Read, so a dead servo costs no wait."""
 
     def __init__(self, bus: DynamixelBus, ids: Sequence[int], *, write_address: int = 116,
                  write_size: int = 4, read_address: int = 126, read_size: int = 10) -> None:
@@ -362,38 +405,54 @@ class CycleIO:
         self.write_address, self.write_size = write_address, write_size
         self.read_address, self.read_size = read_address, read_size
         n = len(self.ids)
-        params_len = 5 + n * (1 + write_size)  # INST + addr 2 + len 2 + per device (ID + data)
-        length = params_len + 2
-        self._w = bytearray(proto.HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8)))
-        self._w += struct.pack("<BHH", Instruction.SYNC_WRITE, write_address, write_size)
-        self._w_offsets = []
-        for i in self.ids:
-            self._w.append(i)
-            self._w_offsets.append(len(self._w))
-            self._w += bytes(write_size)
-        self._w += b"\x00\x00"
         self._w_fmt = {1: "<b", 2: "<h", 4: "<i"}[write_size]
+        self._w_mask: list[bool] = [True] * n
+        self._build_write(self._w_mask)
         self._requests: dict[tuple[int, int], bytes] = {}
+        self.active: list[bool] = [True] * n
+        self._read_ids: tuple[int, ...] = self.ids
         self.data: list[bytes] = [bytes(read_size)] * n
         self.errors: list[int] = [0] * n
         self.fresh: list[bool] = [False] * n
         self._got: dict[int, Packet] = {}
 
+    def _build_write(self, mask: Sequence[bool]) -> None:
+        """Preallocate the Sync Write packet for the servos ``mask`` selects."""
+        self._w_mask = list(mask)
+        self._w_slots = [k for k, m in enumerate(mask) if m]
+        params_len = 5 + len(self._w_slots) * (1 + self.write_size)  # INST + addr 2 + len 2 + (ID + data) each
+        length = params_len + 2
+        w = bytearray(proto.HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8)))
+        w += struct.pack("<BHH", Instruction.SYNC_WRITE, self.write_address, self.write_size)
+        self._w_offsets = []
+        for k in self._w_slots:
+            w.append(self.ids[k])
+            self._w_offsets.append(len(w))
+            w += bytes(self.write_size)
+        w += b"\x00\x00"
+        self._w = w
+
+    def set_active(self, active: Sequence[bool]) -> None:
+        """Choose which servos the Sync Read asks (False: left out, ``fresh`` stays False)."""
+        if list(active) == self.active:
+            return
+        self.active = list(active)
+        self._read_ids = tuple(i for i, a in zip(self.ids, self.active) if a)
+        self._requests.clear()
+
     def write(self, values: Sequence[int], mask: Sequence[bool] | None = None) -> None:
         """Sync Write ``values`` (raw, one per servo); ``mask`` False leaves a servo out of the packet."""
-        if mask is not None and not all(mask):
-            items = [(i, int(v).to_bytes(self.write_size, "little", signed=True))
-                     for i, v, m in zip(self.ids, values, mask) if m]
-            if items:
-                self.bus.sync_write(self.write_address, self.write_size, items)
+        if mask is not None and mask != self._w_mask:
+            self._build_write(mask)
+        if not self._w_slots:
             return
         w, fmt = self._w, self._w_fmt
-        for off, v in zip(self._w_offsets, values):
-            struct.pack_into(fmt, w, off, v)
+        for off, k in zip(self._w_offsets, self._w_slots):
+            struct.pack_into(fmt, w, off, values[k])
         if w.find(proto.STUFF_PATTERN, 7, len(w) - 2) >= 0:  # rare: a value whose bytes read FF FF FD
             self.bus.sync_write(self.write_address, self.write_size,
-                                [(i, int(v).to_bytes(self.write_size, "little", signed=True))
-                                 for i, v in zip(self.ids, values)])
+                                [(self.ids[k], int(values[k]).to_bytes(self.write_size, "little", signed=True))
+                                 for k in self._w_slots])
             return
         crc = proto.crc16(memoryview(w)[:-2])
         w[-2] = crc & 0xFF
@@ -401,33 +460,35 @@ class CycleIO:
         self.bus.send(w)
 
     def read(self, address: int | None = None, size: int | None = None, retries: int | None = None) -> int:
-        """Sync Read the block (default: the one given at construction) from every servo; returns how
-        many answered. Missing servos are asked again (only they) up to ``retries`` times (default: the
-        bus's budget); a missing servo keeps its last data with ``fresh`` False."""
+        """Sync Read the block (default: the one given at construction) from every active servo; returns
+        how many answered. Missing servos are asked again (only they) up to ``retries`` times (default:
+        the bus's budget); a missing or inactive servo keeps its last data with ``fresh`` False."""
         address = self.read_address if address is None else address
         size = self.read_size if size is None else size
         bus = self.bus
         got = self._got
         got.clear()
-        key = (address, size)
-        req = self._requests.get(key)
-        if req is None:
-            req = self._requests[key] = proto.sync_read(address, size, self.ids)
-        rx_bytes = len(self.ids) * (STATUS_OVERHEAD + size)
-        bus.send(req)
-        bus.receive(self.ids, rx_bytes, bus.timeout_s(len(req), rx_bytes, len(self.ids)), got)
-        retries = bus.retries if retries is None else retries
-        if len(got) < len(self.ids) and retries:
-            bus.timeouts += 1
-            missing = [i for i in self.ids if i not in got]
-            for _ in range(retries):
-                retry = proto.sync_read(address, size, missing)
-                rx = len(missing) * (STATUS_OVERHEAD + size)
-                bus.send(retry)
-                bus.receive(missing, rx, bus.timeout_s(len(retry), rx, len(missing)), got)
-                missing = [i for i in self.ids if i not in got]
-                if not missing:
-                    break
+        ids = self._read_ids
+        if ids:
+            key = (address, size)
+            req = self._requests.get(key)
+            if req is None:
+                req = self._requests[key] = proto.sync_read(address, size, ids)
+            rx_bytes = len(ids) * (STATUS_OVERHEAD + size)
+            bus.send(req)
+            bus.receive(ids, rx_bytes, bus.timeout_s(len(req), rx_bytes, len(ids)), got)
+            retries = bus.retries if retries is None else retries
+            if len(got) < len(ids) and retries:
+                bus.timeouts += 1
+                missing = [i for i in ids if i not in got]
+                for _ in range(retries):
+                    retry = proto.sync_read(address, size, missing)
+                    rx = len(missing) * (STATUS_OVERHEAD + size)
+                    bus.send(retry)
+                    bus.receive(missing, rx, bus.timeout_s(len(retry), rx, len(missing)), got)
+                    missing = [i for i in ids if i not in got]
+                    if not missing:
+                        break
         fresh, data, errors = self.fresh, self.data, self.errors
         for k, i in enumerate(self.ids):
             pkt = got.get(i)
