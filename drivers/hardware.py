@@ -2,13 +2,22 @@
 
 Built from a :class:`drivers.setup.HardwareSetup` (``parse_hardware(cfg.hardware, cfg.source)``). Per
 cycle and per Dynamixel bus: one Sync Write of every goal, one Sync Read of every state (joints and
-grippers, addresses 122..135; every ``health_every`` cycles 122..146, adding voltage and temperature);
-the BNO055 is polled without blocking. A servo that stops answering, or raises a hardware alert, is a
-:class:`DeviceFault` in the RobotState (fatal once it has been silent ``max_missed_cycles`` cycles, or
-at once for an alert) and gets no more goals; nothing a device does raises out of :meth:`read`.
+grippers, addresses 122..135; every ``health_every`` cycles 122..146, adding voltage and temperature).
+Per CAN channel of MIT-mode joints: :meth:`write` sends one command frame per actuator (position and
+velocity feed-forward from the Command, kp/kd from the setup, torque 0) and :meth:`read` collects the
+replies (waiting at most ``reply_wait_s`` after the last command). The BNO055 is polled without blocking.
 
-:meth:`open` checks every device (port, ping, model number, hardware error, operating mode) before it
-sends anything that moves the robot; a problem there raises a DriverError naming the device.
+A device that stops answering, or reports a hardware error, is a :class:`DeviceFault` in the RobotState
+(fatal once it has been silent ``max_missed_cycles`` cycles, or at once for an alert) and gets no more
+goals; nothing a device does raises out of :meth:`read`. A fatal device that is silent is no longer
+waited for (out of the Sync Read; no CAN command), so it costs the cycle no timeout; it is probed every
+``probe_every`` cycles without waiting (a Ping; an exit-motor-mode frame on CAN) and reported as
+"recovered" when it answers again. It stays fatal (no goals) until the backend is reopened.
+
+:meth:`open` checks every device (port, ping, model number, hardware error, operating mode; every MIT
+actuator answers an exit-motor-mode frame) before it sends anything that moves the robot; a problem
+there raises a DriverError naming the device. Only then do the MIT actuators enter motor mode, which
+their firmware does limp (kp = kd = torque = 0) until the first command.
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ import math
 import struct
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -28,9 +37,11 @@ from drivers.dynamixel import protocol as proto
 from drivers.dynamixel.bus import CycleIO, DynamixelBus
 from drivers.dynamixel.models import (MODELS, RAD_PER_TICK, RAD_S_PER_UNIT, Model, OperatingMode,
                                       describe_hardware_error, model_name, return_delay_to_s)
-from drivers.errors import (CommandRejectedError, DriverError, HardwareAlertError, ModelMismatchError)
+from drivers.errors import (CommandRejectedError, DriverError, HardwareAlertError, HardwareConfigError,
+                            ModelMismatchError, NoReplyError)
 from drivers.gripper import GripperLogic, GripperReading
-from drivers.setup import LIMBS, HardwareSetup
+from drivers.mit_can import (ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, MitMotor, MitReply, open_can, pack_command_into)
+from drivers.setup import LIMBS, CanSetup, HardwareSetup
 
 READ_ADDRESS = 122  # Moving, Moving Status, Present PWM, Present Current/Load, Velocity, Position
 READ_SIZE = 14
@@ -39,6 +50,8 @@ GOAL_ADDRESS = 116
 TORQUE_ADDRESS = 64
 GOAL_CURRENT_ADDRESS = 102
 _STATE = struct.Struct("<BB2xhii")  # moving, moving status, (pwm), current/load, velocity, position
+MIT_ERRORS = {1: "overheat", 2: "overcurrent", 3: "overvoltage", 4: "undervoltage", 5: "encoder",
+              6: "phase_imbalance"}  # CubeMars error byte (8-byte replies)
 
 
 @dataclass
@@ -69,6 +82,40 @@ class _Servo:
     direction: int = 1
     zero_ticks: int = 2048
     health: DeviceHealth = field(default_factory=lambda: DeviceHealth(""))
+    dropped: bool = False  # fatal and silent: out of the Sync Read, pinged every probe_every cycles
+    drop_cycle: int = 0
+    probing: bool = False  # a Ping went out whose answer has not been collected yet
+    back: bool = False  # answered the last probe
+
+
+@dataclass
+class _Actuator:
+    """One MIT-mode joint actuator: q = direction * p - zero_rad."""
+
+    joint: int
+    motor: MitMotor
+    direction: int
+    zero_rad: float
+    kp: float
+    kd: float
+    frame: Any  # can.Message, preallocated; its 8 data bytes are rewritten in place every cycle
+    health: DeviceHealth
+    pending: bool = False  # a frame went out whose reply has not arrived
+    fresh: bool = False  # a reply arrived this cycle
+    entered: bool = False  # in motor mode (close() takes it out)
+    fatal_cycle: int = 0
+    back: bool = False  # answered since it became fatal (the last probe)
+
+
+@dataclass
+class _CanBus:
+    setup: CanSetup
+    bus: Any
+    own: bool  # opened here (closed here)
+    actuators: list[_Actuator]
+    by_id: dict[int, _Actuator]
+    sent: bool = False  # commands went out since the last read
+    sent_s: float = 0.0  # monotonic time of the last command sent
 
 
 @dataclass
@@ -78,6 +125,7 @@ class _Bus:
     io: CycleIO
     goals: list[int]
     mask: list[bool]
+    probing: bool = False  # a ping is out to a dropped servo
 
 
 class HardwareBackend:
@@ -87,12 +135,11 @@ class HardwareBackend:
 
     def __init__(self, setup: HardwareSetup, *, ports: dict[str, object] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        """``ports`` may give already-open port objects by bus name (or "imu"), e.g. emulators in tests."""
-        mit = [j.name for j in setup.joints if j.kind != "dynamixel"]
-        if mit:
-            raise DriverError(f"{setup.source}: hardware.joints.{mit[0]}",
-                              "MIT-mode CAN joints are driven by drivers.mit_can; HardwareBackend runs "
-                              "Dynamixel joints only so far")
+        """``ports`` may give already-open port objects by bus name (or "imu"), e.g. emulators in tests, or
+        an open python-can bus by CAN channel name (otherwise the channel opens from its interface)."""
+        for j in setup.joints:
+            if j.kind == "mit" and not any(c.name == j.bus for c in setup.can):
+                raise HardwareConfigError(f"{setup.source}: hardware.joints.{j.name}.can", f"no CAN channel {j.bus!r}")
         self.setup = setup
         self.clock = clock
         self._ports = dict(ports or {})
@@ -102,6 +149,8 @@ class HardwareBackend:
         self._gripper_servo: list[_Servo] = []
         self._gripper_by_servo: dict[tuple[int, int], GripperLogic] = {}
         self._imu: Bno055 | None = None
+        self._can: list[_CanBus] = []
+        self._joint_device: list[str] = [f"joint {j.name}" for j in setup.joints]
         self._pos = np.zeros(N_JOINTS)
         self._vel = np.zeros(N_JOINTS)
         self._eff = np.zeros(N_JOINTS)
@@ -118,6 +167,8 @@ class HardwareBackend:
         try:
             for b in s.buses:
                 self._open_bus(b.name)
+            for c in s.can:
+                self._open_can(c)
             if s.imu is not None:
                 port = self._ports.get("imu", s.imu.port)
                 self._imu = Bno055(port, s.imu.baud_bps, mode=s.imu.mode, retries=s.imu.retries).open()
@@ -180,6 +231,7 @@ class HardwareBackend:
             servos.append(srv)
             if joint >= 0:
                 self._joint_servo.append(srv)
+                self._joint_device[joint] = dev
             if torque and self._torque_on is None:
                 self._torque_on = True
         bus.return_delay_s = max(delays)
@@ -202,10 +254,82 @@ class HardwareBackend:
         self._gripper_servo = [self._gripper_servo[k] for k in order]
         self._gripper_by_servo = {(sv.id, sv.bus): g for sv, g in zip(self._gripper_servo, self._grippers)}
 
+    def _open_can(self, c: CanSetup) -> None:
+        """Open one CAN channel; every actuator must answer before any enters motor mode."""
+        import can
+
+        s = self.setup
+        members = [(k, j) for k, j in enumerate(s.joints) if j.kind == "mit" and j.bus == c.name]
+        if not members:
+            return
+        given = self._ports.get(c.name)
+        bus = given if given is not None else open_can(c.interface, c.channel, c.bitrate_bps)
+        cb = _CanBus(c, bus, given is None, [], {})
+        self._can.append(cb)  # registered first, so close() releases it if a check below fails
+        for k, j in members:
+            m = MitMotor(bus, j.id, j.model, name=j.name, timeout_s=c.timeout_s)
+            m.device = f"{m.device} on CAN {c.interface}:{c.channel}"
+            frame = can.Message(arbitration_id=j.id, data=bytearray(8), is_extended_id=False)
+            a = _Actuator(k, m, j.direction, j.zero_rad, j.kp, j.kd, frame, DeviceHealth(m.device))
+            cb.actuators.append(a)
+            cb.by_id[j.id] = a
+            self._joint_device[k] = m.device
+        while bus.recv(timeout=0.0) is not None:  # stale frames from before
+            pass
+        for a in cb.actuators:  # exit motor mode is the firmware's rest state: a safe "are you there?"
+            self._ask(a, EXIT_MOTOR_MODE, "exit motor mode (start-up check)")
+        for a in cb.actuators:
+            reply = self._ask(a, ENTER_MOTOR_MODE, "enter motor mode")
+            a.entered = True
+            self._take(a, reply)
+            # the hold frame read() repeats until the first write: where it is, limp (kp = kd = 0)
+            pack_command_into(a.frame.data, a.motor.ranges, reply.position_rad, 0.0, 0.0, 0.0, 0.0)
+
+    def _ask(self, a: _Actuator, data: bytes, what: str) -> MitReply:
+        """Send a special frame and wait for the reply, within the retry budget; NoReplyError names it."""
+        m = a.motor
+        tries = self.setup.retries + 1
+        for _ in range(tries):
+            m._send(data)
+            try:
+                return m.wait_reply()
+            except NoReplyError:
+                continue
+        raise NoReplyError(m.device, f"{what}: no reply within {m.timeout_s * 1e3:.1f} ms ({tries} tries); "
+                                     "no actuator was commanded")
+
+    def _take(self, a: _Actuator, r: MitReply) -> None:
+        """A reply's values into the joint arrays (offset and direction applied) and the health record."""
+        j, d = a.joint, a.direction
+        self._pos[j] = d * r.position_rad - a.zero_rad
+        self._vel[j] = d * r.velocity_rad_s
+        self._eff[j] = d * r.torque_nm
+        h = a.health
+        if r.temperature_c is not None:
+            h.temperature_c = r.temperature_c
+        if r.error and not h.hardware_error:
+            h.hardware_error = r.error
+            h.errors += 1
+            h.last_error = f"motor error {r.error} ({MIT_ERRORS.get(r.error, 'unknown')})"
+
     def _bus_of(self, srv: _Servo) -> _Bus:
         return self._buses[srv.bus]
 
     def close(self) -> None:
+        for cb in self._can:
+            for a in cb.actuators:
+                if a.entered:
+                    try:
+                        a.motor.exit_motor_mode()
+                    except DriverError:
+                        pass
+                    a.entered = False
+            if cb.own:
+                try:
+                    cb.bus.shutdown()
+                except Exception:  # python-can raises its own types (or OSError) on a dead interface
+                    pass
+        self._can = []
         for b in self._buses:
             try:
                 b.bus.close()
@@ -221,6 +345,7 @@ class HardwareBackend:
     def health(self) -> dict[str, DeviceHealth]:
         """Per-device condition: error counts, last error, temperature, voltage."""
         out = {sv.device: sv.health for b in self._buses for sv in b.servos}
+        out.update((a.motor.device, a.health) for cb in self._can for a in cb.actuators)
         if self._imu is not None:
             out[self._imu.device] = DeviceHealth(self._imu.device, self._imu.errors, self._imu.last_error)
         return out
@@ -232,10 +357,12 @@ class HardwareBackend:
         size = HEALTH_SIZE if health_cycle else READ_SIZE
         faults: list[DeviceFault] = []
         any_fresh = False
+        max_missed = self.setup.max_missed_cycles
         for b in self._buses:
+            self._collect_probes(b)
             crc_before = b.bus.rx.crc_errors
             # retry within the cycle only for a fresh dropout: a servo already missing gets one try a cycle
-            retries = 0 if any(sv.health.missed_cycles for sv in b.servos) else None
+            retries = 0 if any(sv.health.missed_cycles and not sv.dropped for sv in b.servos) else None
             try:
                 b.io.read(READ_ADDRESS, size, retries)
             except DriverError as exc:  # the port itself failed: every servo on it is missing this cycle
@@ -243,8 +370,15 @@ class HardwareBackend:
                     b.io.fresh[k] = False
                 faults.append(DeviceFault(f"port {b.bus.port_name}", "port", str(exc), fatal=False))
             crc = b.bus.rx.crc_errors > crc_before
+            dropped_now = False
             for k, sv in enumerate(b.servos):
                 h = sv.health
+                if sv.dropped:
+                    h.missed_cycles += 1
+                    faults.append(DeviceFault(sv.device, "timeout", h.last_error, fatal=True))
+                    if sv.gripper >= 0:
+                        self._gripper_by_servo[sv.id, sv.bus].fail("device")
+                    continue
                 if not b.io.fresh[k]:
                     h.missed_cycles += 1
                     h.errors += 1
@@ -252,8 +386,15 @@ class HardwareBackend:
                     kind = "status" if err & 0x7F else ("crc" if crc else "timeout")
                     h.last_error = (f"status error: {proto.describe_error(err)}" if kind == "status"
                                     else "reply failed the CRC check" if kind == "crc" else "no reply")
-                    if h.missed_cycles >= self.setup.max_missed_cycles:
+                    if h.missed_cycles >= max_missed:
                         h.fatal = True
+                        if kind != "status":  # silent or garbled: stop waiting for it every cycle
+                            sv.dropped, sv.drop_cycle, dropped_now = True, self._cycle, True
+                            h.last_error = (f"{h.last_error} for {h.missed_cycles} cycles: left out of the "
+                                            f"sync read, pinged every {self.setup.probe_every} cycles")
+                            kind = "timeout"
+                    if h.fatal and sv.gripper >= 0:
+                        self._gripper_by_servo[sv.id, sv.bus].fail("device")
                     faults.append(DeviceFault(sv.device, kind, h.last_error, fatal=h.fatal))
                     continue
                 h.missed_cycles = 0
@@ -267,6 +408,9 @@ class HardwareBackend:
                 if h.hardware_error:
                     kind, text = describe_hardware_error(h.hardware_error)
                     faults.append(DeviceFault(sv.device, kind, f"hardware alert: {text}", fatal=True))
+                elif h.fatal:
+                    faults.append(DeviceFault(sv.device, "recovered", "answers again; gets no goals until the "
+                                              "backend is reopened", fatal=True))
                 if sv.joint >= 0:
                     j = sv.joint
                     any_fresh = True
@@ -278,6 +422,11 @@ class HardwareBackend:
                     g.update(GripperReading(pos, mv, ms, cur), t)
                     if h.hardware_error or h.fatal:
                         g.fail("device")
+            if dropped_now:
+                b.io.set_active([not sv.dropped for sv in b.servos])
+            self._send_probes(b)
+        for cb in self._can:
+            any_fresh = self._can_read(cb, faults) or any_fresh
         grippers = self._gripper_states(faults, t)
         imu = self._read_imu(t, faults)
         for b in self._buses:
@@ -285,6 +434,155 @@ class HardwareBackend:
                 b.mask[k] = not (sv.health.fatal or sv.health.hardware_error)
         return RobotState(t, self._pos.copy(), self._vel.copy(), self._eff.copy(), imu, grippers,
                           tuple(faults), valid=any_fresh)
+
+    # ------------------------------------------------------------------ dead servos: probe, never wait
+    def _send_probes(self, b: _Bus) -> None:
+        """Ping each dropped servo whose turn it is, without waiting (the bus is idle after the sync read);
+        the answer is collected before the bus's next send."""
+        every = self.setup.probe_every
+        for sv in b.servos:
+            if sv.dropped and not sv.probing and (self._cycle - sv.drop_cycle) % every == 0:
+                try:
+                    b.bus.send_ping(sv.id)
+                except DriverError:
+                    return
+                sv.probing = True
+                b.probing = True
+
+    def _collect_probes(self, b: _Bus) -> None:
+        """Take the answers to earlier pings; a servo that answered rejoins the sync read (still fatal)."""
+        if not b.probing:
+            return
+        b.probing = False
+        try:
+            got = b.bus.collect([sv.id for sv in b.servos if sv.probing])
+        except DriverError:
+            got = {}
+        rejoined = False
+        for sv in b.servos:
+            if sv.probing:
+                sv.probing = False
+                sv.back = sv.id in got and len(got[sv.id].params) == 4  # error byte + model 2 + firmware
+                if sv.back:
+                    sv.dropped = False
+                    sv.health.missed_cycles = 0
+                    sv.health.last_error = "answered a ping after a silence"
+                    rejoined = True
+        if rejoined:
+            b.io.set_active([not sv.dropped for sv in b.servos])
+
+    # ------------------------------------------------------------------ MIT CAN
+    def _can_read(self, cb: _CanBus, faults: list[DeviceFault]) -> bool:
+        """Collect this cycle's replies; report the silent actuators; probe the fatal ones. Any fresh?"""
+        import can
+
+        bus = cb.bus
+        if not cb.sent:  # no write since the last read: repeat the last frames, each motor answers a frame
+            for a in cb.actuators:
+                if not a.health.fatal:
+                    self._can_send(cb, a, a.frame)
+            cb.sent_s = time.monotonic()
+        cb.sent = False
+        for a in cb.actuators:
+            a.fresh = False
+        pending = sum(a.pending for a in cb.actuators)
+        deadline = cb.sent_s + cb.setup.reply_wait_s
+        master = cb.setup.master_id
+        try:
+            msg = bus.recv(timeout=0.0)
+            while True:
+                while msg is not None:
+                    data = msg.data
+                    if msg.arbitration_id == master and len(data) in (6, 8):
+                        a = cb.by_id.get(data[0])
+                        if a is not None:
+                            r = a.motor.accept(data)
+                            if r is not None:
+                                if a.pending:
+                                    a.pending = False
+                                    pending -= 1
+                                a.fresh = True
+                                self._take(a, r)
+                    msg = bus.recv(timeout=0.0)
+                left = deadline - time.monotonic()
+                if pending <= 0 or left <= 0:
+                    break
+                msg = bus.recv(timeout=left)
+                if msg is None:
+                    break
+        except (can.CanError, OSError) as exc:
+            faults.append(DeviceFault(f"CAN {cb.setup.interface}:{cb.setup.channel}", "port",
+                                      f"receive failed ({exc})", fatal=False))
+        any_fresh = False
+        max_missed, every = self.setup.max_missed_cycles, self.setup.probe_every
+        for a in cb.actuators:
+            h = a.health
+            if h.fatal:
+                if a.fresh:
+                    a.back = True
+                if h.hardware_error:
+                    kind = MIT_ERRORS.get(h.hardware_error, "motor_error")
+                    faults.append(DeviceFault(a.motor.device, kind, h.last_error, fatal=True))
+                elif a.back:
+                    faults.append(DeviceFault(a.motor.device, "recovered", "answers again (exit-motor-mode probe);"
+                                              " gets no commands until the backend is reopened", fatal=True))
+                else:
+                    h.missed_cycles += 1
+                    faults.append(DeviceFault(a.motor.device, "timeout", h.last_error, fatal=True))
+                if (self._cycle - a.fatal_cycle) % every == 0:
+                    self._probe(cb, a)
+                continue
+            if a.fresh:
+                h.missed_cycles = 0
+                if h.hardware_error:  # the motor reported an error: stop commanding it, make it limp
+                    self._make_fatal(cb, a)
+                    faults.append(DeviceFault(a.motor.device, MIT_ERRORS.get(h.hardware_error, "motor_error"),
+                                              h.last_error, fatal=True))
+                    continue
+                any_fresh = True
+                continue
+            if not a.pending:  # nothing was asked of it (its send failed: counted there)
+                if h.last_error.startswith("send failed"):
+                    faults.append(DeviceFault(a.motor.device, "send", h.last_error, fatal=False))
+                continue
+            a.pending = False
+            h.missed_cycles += 1
+            h.errors += 1
+            h.last_error = f"no reply within {cb.setup.reply_wait_s * 1e3:.1f} ms"
+            if h.missed_cycles >= max_missed:
+                h.last_error = (f"no reply for {h.missed_cycles} cycles: no longer commanded or waited for, "
+                                f"probed every {every} cycles")
+                self._make_fatal(cb, a)
+            faults.append(DeviceFault(a.motor.device, "timeout", h.last_error, fatal=h.fatal))
+        return any_fresh
+
+    def _can_send(self, cb: _CanBus, a: _Actuator, frame: Any) -> None:
+        import can
+
+        try:
+            cb.bus.send(frame)
+        except (can.CanError, OSError) as exc:  # a full TX queue, a dead interface: this cycle misses it
+            a.health.errors += 1
+            a.health.last_error = f"send failed ({exc})"
+            a.pending = False
+            return
+        a.pending = True
+
+    def _make_fatal(self, cb: _CanBus, a: _Actuator) -> None:
+        a.health.fatal = True
+        a.fatal_cycle = self._cycle
+        a.back = False
+        self._probe(cb, a)  # at once: a motor we stop commanding must not keep its last command
+
+    def _probe(self, cb: _CanBus, a: _Actuator) -> None:
+        """Exit motor mode (limp), not waited for: its reply, if any, arrives in a later read."""
+        import can
+
+        a.back = False
+        try:
+            cb.bus.send(can.Message(arbitration_id=a.motor.can_id, data=EXIT_MOTOR_MODE, is_extended_id=False))
+        except (can.CanError, OSError):
+            pass
 
     def _on_alert(self, b: _Bus, sv: _Servo) -> None:
         try:
@@ -332,14 +630,26 @@ class HardwareBackend:
         if bad.any():
             j = int(np.flatnonzero(bad)[0])
             js = self.setup.joints[j]
-            raise CommandRejectedError(f"joint {js.name} ({self._joint_servo[j].device})",
+            raise CommandRejectedError(f"joint {js.name} ({self._joint_device[j]})",
                                        f"command {float(q[j])!r} rad refused (allowed {js.min_rad:g}..{js.max_rad:g}); nothing sent")
+        v = command.joint_vel_rad_s
+        if v is not None:
+            v = np.asarray(v, dtype=float)
+            if v.shape != (N_JOINTS,):
+                raise CommandRejectedError("hardware backend", f"joint_vel_rad_s has shape {v.shape}, expected (12,)")
+            bad = ~np.isfinite(v)
+            if bad.any():
+                j = int(np.flatnonzero(bad)[0])
+                raise CommandRejectedError(f"joint {self.setup.joints[j].name} ({self._joint_device[j]})",
+                                           f"velocity feed-forward {float(v[j])!r} rad/s refused; nothing sent")
         if len(command.grippers) != len(LIMBS) or not all(isinstance(c, GripperCommand) for c in command.grippers):
             raise CommandRejectedError("hardware backend", f"grippers must be {len(LIMBS)} GripperCommand values")
         t = self.clock()
         buses = self._buses
-        for j, sv in enumerate(self._joint_servo):
-            buses[sv.bus].goals[sv.slot] = sv.zero_ticks + sv.direction * int(round(q[j] / RAD_PER_TICK))
+        for b in buses:
+            self._collect_probes(b)  # before this cycle's first send drops what is waiting
+        for sv in self._joint_servo:
+            buses[sv.bus].goals[sv.slot] = sv.zero_ticks + sv.direction * int(round(q[sv.joint] / RAD_PER_TICK))
         for k, g in enumerate(self._grippers):
             if g.command(command.grippers[k], t):
                 sv = self._gripper_servo[k]
@@ -360,3 +670,16 @@ class HardwareBackend:
                 if items:
                     b.bus.sync_write(TORQUE_ADDRESS, 1, items)
             self._torque_on = command.torque_on
+        gains = command.torque_on
+        for cb in self._can:
+            for a in cb.actuators:
+                if a.health.fatal:
+                    continue
+                j, d = a.joint, a.direction
+                # motor side: p = direction (q + zero_rad); pack_command_into clamps to the model's ranges
+                pack_command_into(a.frame.data, a.motor.ranges, d * (q[j] + a.zero_rad),
+                                  d * v[j] if v is not None else 0.0,
+                                  a.kp if gains else 0.0, a.kd if gains else 0.0, 0.0)
+                self._can_send(cb, a, a.frame)
+            cb.sent = True
+            cb.sent_s = time.monotonic()
