@@ -101,6 +101,7 @@ class _Actuator:
     frame: Any  # can.Message, preallocated; its 8 data bytes are rewritten in place every cycle
     health: DeviceHealth
     pending: bool = False  # a frame went out whose reply has not arrived
+    send_failed: bool = False  # this cycle's frame could not be sent
     fresh: bool = False  # a reply arrived this cycle
     entered: bool = False  # in motor mode (close() takes it out)
     fatal_cycle: int = 0
@@ -129,7 +130,8 @@ class _Bus:
 
 
 class HardwareBackend:
-    """Dynamixel joints and grippers, and a BNO055, as one Backend (real time, not lockstep)."""
+    """Joints on Dynamixel buses and/or MIT-mode CAN channels, Dynamixel grippers and a BNO055, as one
+    Backend (real time, not lockstep)."""
 
     lockstep = False
 
@@ -541,19 +543,19 @@ class HardwareBackend:
                     continue
                 any_fresh = True
                 continue
-            if not a.pending:  # nothing was asked of it (its send failed: counted there)
-                if h.last_error.startswith("send failed"):
-                    faults.append(DeviceFault(a.motor.device, "send", h.last_error, fatal=False))
-                continue
+            kind = "timeout"
+            if a.send_failed:  # its frame never went out (error already counted and named)
+                kind, a.send_failed = "send", False
+            else:
+                h.errors += 1
+                h.last_error = f"no reply within {cb.setup.reply_wait_s * 1e3:.1f} ms"
             a.pending = False
             h.missed_cycles += 1
-            h.errors += 1
-            h.last_error = f"no reply within {cb.setup.reply_wait_s * 1e3:.1f} ms"
             if h.missed_cycles >= max_missed:
-                h.last_error = (f"no reply for {h.missed_cycles} cycles: no longer commanded or waited for, "
-                                f"probed every {every} cycles")
+                h.last_error = (f"{h.last_error}, {h.missed_cycles} cycles in a row: no longer commanded or "
+                                f"waited for, probed every {every} cycles")
                 self._make_fatal(cb, a)
-            faults.append(DeviceFault(a.motor.device, "timeout", h.last_error, fatal=h.fatal))
+            faults.append(DeviceFault(a.motor.device, kind, h.last_error, fatal=h.fatal))
         return any_fresh
 
     def _can_send(self, cb: _CanBus, a: _Actuator, frame: Any) -> None:
@@ -565,6 +567,7 @@ class HardwareBackend:
             a.health.errors += 1
             a.health.last_error = f"send failed ({exc})"
             a.pending = False
+            a.send_failed = True
             return
         a.pending = True
 

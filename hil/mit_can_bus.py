@@ -168,10 +168,12 @@ class MitCanBus:
             self.poll(0.005)
 
     def stop(self) -> None:
+        """Stop the thread, then answer every frame already sent (so ``log`` holds all of them)."""
         if self._thread is not None:
             self._stop.set()
             self._thread.join()
             self._thread = None
+            self.poll(0.0)
 
     def close(self) -> None:
         self.stop()

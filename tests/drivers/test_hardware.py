@@ -164,3 +164,49 @@ def test_gripper_close_holds_when_stopped_short_with_current():
     grip.dynamics = None
     grip.set_present(position_ticks=2048 + round(1.2 / (2 * np.pi / 4096)), moving=0, moving_status=1)
     assert hb.read().grippers[0] is GripperState.EMPTY  # slipped through to the closed position
+
+
+def _cycle(hb, bus, q):
+    """One write + read; the bus time it cost (wire + timeouts waited out) and how many waits expired."""
+    t0, w0 = bus.bus_time_s(), bus.expired_waits
+    hb.write(Command(q))
+    state = hb.read()
+    return state, bus.bus_time_s() - t0, bus.expired_waits - w0
+
+
+def test_a_dead_servo_stops_costing_a_timeout_every_cycle_and_is_probed():
+    hb, chain, _ = make(max_missed_cycles=3, probe_every=5, health_every=10_000)  # no health reads here
+    hb.open(0.002)
+    bus = hb._buses[0].bus
+    q = np.zeros(12)
+    _cycle(hb, bus, q)  # the first write also switches torque on (one extra sync write)
+    healthy = [_cycle(hb, bus, q)[1] for _ in range(3)]
+    assert all(abs(x - healthy[0]) < 1e-12 for x in healthy)  # same bytes each cycle, no waits
+    chain[5].silent = True
+    dead = [_cycle(hb, bus, q) for _ in range(3)]
+    assert all(w >= 1 and t > healthy[0] + 1e-3 for _, t, w in dead)  # each waits out a timeout (> 1 ms)
+    assert dead[-1][0].faults[0].fatal
+    n0 = len(chain.log)
+    after = [_cycle(hb, bus, q) for _ in range(20)]
+    for state, t, waits in after:
+        assert waits == 0 and t <= healthy[0]  # out of the sync read: one reply fewer, nothing to wait for
+        assert t > 0.9 * healthy[0]
+        f = [x for x in state.faults if x.device.startswith("servo id 5 ")]
+        assert len(f) == 1 and f[0].fatal and f[0].kind == "timeout" and "pinged every 5" in f[0].message
+    log = chain.log[n0:]
+    reads = [x for x in log if x.instruction == I.SYNC_READ]
+    writes = [x for x in log if x.instruction == I.SYNC_WRITE]
+    assert len(reads) == len(writes) == 20
+    assert all(list(x.params[4:]) == [i for i in range(1, 17) if i != 5] for x in reads)
+    assert all(x.params[4::5] == bytes(i for i in range(1, 17) if i != 5) for x in writes)  # the others: commanded
+    assert [x.id for x in log if x.instruction == I.PING] == [5] * 4  # every 5 cycles, never waited for
+    chain[5].silent = False  # back: answers the next ping, rejoins the sync read, stays fatal (no goals)
+    for _ in range(6):
+        state, t, waits = _cycle(hb, bus, q)
+    f = [x for x in state.faults if x.device.startswith("servo id 5 ")][0]
+    assert (f.kind, f.fatal) == ("recovered", True) and waits == 0
+    n0 = len(chain.log)
+    _cycle(hb, bus, q)
+    read = [x for x in chain.log[n0:] if x.instruction == I.SYNC_READ][0]
+    write = [x for x in chain.log[n0:] if x.instruction == I.SYNC_WRITE][0]
+    assert 5 in read.params[4:] and 5 not in write.params[4::5]

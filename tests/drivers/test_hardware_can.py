@@ -236,3 +236,44 @@ def test_close_exits_motor_mode(rig):
     r.motors.stop()
     for i, a in r.motors.actuators.items():
         assert not a.motor_mode and r.motors.frames_to(i)[-1] == EXIT_MOTOR_MODE
+
+
+class RefusingBus:
+    """A python-can bus whose send fails for some IDs' commands (a full TX queue, a dead transceiver)."""
+
+    def __init__(self, bus, refuse: set[int]):
+        self.bus, self.refuse = bus, refuse
+
+    def send(self, msg, timeout=None):
+        import can
+
+        if msg.arbitration_id in self.refuse and bytes(msg.data) not in SPECIAL:
+            raise can.CanOperationError("transmit buffer full")
+        self.bus.send(msg, timeout)
+
+    def recv(self, timeout=None):
+        return self.bus.recv(timeout)
+
+
+def test_a_failing_send_is_a_fault_then_fatal_never_an_exception(rig):
+    import can
+
+    r = rig(max_missed_cycles=2)
+    host = can.Bus(interface="virtual", channel=r.channel)
+    try:
+        refusing = RefusingBus(host, set())
+        r.hb = HardwareBackend(r.setup, ports={"grippers": ChainPort(r.chain), "imu": r.imu, "legs": refusing})
+        r.hb.open(0.004)
+        refusing.refuse.add(4)
+        kinds = []
+        for _ in range(2):
+            r.hb.write(Command(np.zeros(12)))
+            f = [x for x in r.hb.read().faults if "id 4 " in x.device][0]
+            kinds.append((f.kind, f.fatal))
+            assert "transmit buffer full" in f.message
+        assert kinds == [("send", False), ("send", True)]
+        r.hb.close()
+        r.motors.stop()
+        assert not r.motors[4].motor_mode  # exit motor mode still went out
+    finally:
+        host.shutdown()
