@@ -98,7 +98,8 @@ class GaitConfig:
     step_height_m: float = num(0.04, "m", gt=0.0, le=0.15)
     heading_deg: float = num(0.0, "deg", ge=-180.0, le=180.0)
     swing_s: float = num(1.75, "s", gt=0.0, le=60.0)
-    base_move_s: float = num(1.75, "s", gt=0.0, le=60.0)
+    base_move_s: float = num(1.45, "s", gt=0.0, le=60.0)
+    unload_s: float = num(0.1, "s", ge=0.0, le=10.0)  # relax the swing limb before its gripper opens
     release_timeout_s: float = num(1.0, "s", gt=0.0, le=60.0)
     grasp_timeout_s: float = num(1.0, "s", gt=0.0, le=60.0)
     grasp_retries: int = num(1, "count", ge=0, le=10, integer=True)
@@ -137,20 +138,21 @@ class SmoothingConfig:
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    """IMU reaction monitor thresholds.
+    """IMU reaction monitor thresholds, on the base-mounted IMU's signals.
 
-    Defaults come from the holding force: a whole-robot acceleration a needs M a of grip; with
-    M = 2.25 kg and 0.9 N per gripper, 0.4 m/s^2 takes a full gripper's hold. The levels are fractions
-    of that (warn 1/8, slow 1/4, stop 1/2); angular ones the same with a 0.2 m lever and
-    ~0.02 kg m^2 of yaw inertia (0.9 N * 0.2 m / 0.02 kg m^2 = 9 rad/s^2).
+    Defaults come from the holding force and the body the IMU sits on: one gripper's full hold
+    (0.9 N) acting on the base (0.442 kg) accelerates it at 0.9 / 0.442 = 2.0 m/s^2, and applied at
+    a hip (0.076 m from the centre) turns it at 0.9 * 0.076 / 1.41e-3 kg m^2 = 48 rad/s^2. The levels
+    are fractions of those: warn 1/8, slow 1/4, stop 1/2. (Normal RAMP walking in the simulator peaks
+    near 0.3 m/s^2 and 3.4 rad/s^2, at touchdown.)
     """
 
-    lin_warn_m_s2: float = num(0.05, "m/s^2", gt=0.0)
-    lin_slow_m_s2: float = num(0.1, "m/s^2", gt=0.0)
-    lin_stop_m_s2: float = num(0.2, "m/s^2", gt=0.0)
-    ang_warn_rad_s2: float = num(1.1, "rad/s^2", gt=0.0)
-    ang_slow_rad_s2: float = num(2.25, "rad/s^2", gt=0.0)
-    ang_stop_rad_s2: float = num(4.5, "rad/s^2", gt=0.0)
+    lin_warn_m_s2: float = num(0.25, "m/s^2", gt=0.0)
+    lin_slow_m_s2: float = num(0.5, "m/s^2", gt=0.0)
+    lin_stop_m_s2: float = num(1.0, "m/s^2", gt=0.0)
+    ang_warn_rad_s2: float = num(6.0, "rad/s^2", gt=0.0)
+    ang_slow_rad_s2: float = num(12.0, "rad/s^2", gt=0.0)
+    ang_stop_rad_s2: float = num(24.0, "rad/s^2", gt=0.0)
     filter_hz: float = num(20.0, "Hz", gt=0.0, le=500.0)
     slow_factor: float = num(0.5, "fraction", gt=0.0, le=1.0)
 
@@ -183,8 +185,8 @@ class SimConfig:
     contact_stiffness_n_m: float = num(4000.0, "N/m", gt=0.0)
     contact_damping_n_s_m: float = num(1.0, "N s/m", ge=0.0)
     holding_force_n: float = num(0.9, "N", gt=0.0)
-    gripper_close_s: float = num(0.2, "s", ge=0.0, le=60.0)
-    gripper_open_s: float = num(0.2, "s", ge=0.0, le=60.0)
+    gripper_close_s: float = num(0.1, "s", ge=0.0, le=60.0)
+    gripper_open_s: float = num(0.1, "s", ge=0.0, le=60.0)
     servo_kp_nm_rad: float = num(10.0, "N m/rad", gt=0.0)
     servo_kd_nm_s_rad: float = num(0.3, "N m s/rad", ge=0.0)
     servo_torque_limit_nm: float = num(1.5, "N m", gt=0.0)

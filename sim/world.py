@@ -528,6 +528,20 @@ class World:
                 self._hold_l = self._zero_hold
             step_sim(physicsClientId=cid)
             self._step += 1
+            if self._ground_pending and self._step % 5 == 0:
+                self._restore_ground_contacts()
+
+    def _restore_ground_contacts(self, clear_m: float = 2e-4) -> None:
+        """Give released palms their ground collision back once they are ``clear_m`` off the ground."""
+        still = []
+        for i in self._ground_pending:
+            if self._body_gap(self._foot_ids[i], probe_m=clear_m + 1e-3) > clear_m:
+                p.setCollisionFilterPair(self._robot, self._terrain_id, self._foot_ids[i], -1,
+                                         enableCollision=1, physicsClientId=self._cid)
+                self._ground_off[i] = False
+            else:
+                still.append(i)
+        self._ground_pending = still
 
     def _detach(self, i: int, force: tuple[float, float, float]) -> None:
         g = self._grippers[i]
@@ -539,8 +553,26 @@ class World:
         self._sync_grippers()
 
     def _sync_grippers(self) -> None:
-        """Refresh the per-step arrays the hot loop reads from the gripper records."""
+        """Refresh the per-step arrays the hot loop reads from the gripper records.
+
+        A holding foot's only contact law is its hold (the paper's and ClimbLab's compliant contact:
+        a spring-damper to the anchor), so its collision with the terrain is off while it holds.
+        Leaving Bullet's contact on as well makes the two fight: Bullet's positional correction pushes
+        the palm out of a slope, the hold pulls it back, and both ratchet up to the holding limit with
+        the servos doing nothing.
+        """
         self._held_l = [g.state is GripperState.HOLDING for g in self._grippers]
+        ground_off = getattr(self, "_ground_off", None)
+        if ground_off is None:
+            ground_off = self._ground_off = [False] * N_LIMBS
+        for i, held in enumerate(self._held_l):
+            if held and not ground_off[i]:
+                p.setCollisionFilterPair(self._robot, self._terrain_id, self._foot_ids[i], -1,
+                                         enableCollision=0, physicsClientId=self._cid)
+                ground_off[i] = True
+        # a released palm gets its ground contact back only once it is clear of the ground: a palm that
+        # sagged into the slope while held would otherwise be kicked out by the contact solver
+        self._ground_pending = [i for i in range(N_LIMBS) if ground_off[i] and not self._held_l[i]]
         self._any_held = any(self._held_l)
         self._anchors_l = [tuple(float(v) for v in g.anchor_m) for g in self._grippers]
         self._normals_l = [tuple(float(v) for v in g.normal) for g in self._grippers]

@@ -19,6 +19,7 @@ COMMANDS: tuple[str, ...] = (
     "controller.cli.config_cmd",
     "controller.cli.bench_cmd",
     "controller.cli.scan_cmd",
+    "controller.cli.sim_cmd",
 )
 
 

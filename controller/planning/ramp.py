@@ -20,6 +20,7 @@ from controller.config import Config
 from controller.errors import PlanningError
 from controller.planning.baseline import baseline_swing
 from controller.planning.bezier import SwingCurve
+from controller.planning.foothold import resting_height_m
 from controller.planning.geometry import quat_to_rot, rot_log
 from controller.planning.limbs import RobotTerms
 from controller.planning.lrst import LrstWeights, SwingProblem, chord_height, optimize_swing
@@ -97,7 +98,7 @@ def initial_stance(model: RobotModel, terrain: Terrain, params: PlannerParams, f
     signs = {"lf": (1, 1), "lh": (-1, 1), "rh": (-1, -1), "rf": (1, -1)}
     c = np.array([centre_xy_m[0], centre_xy_m[1], 0.0])
     feet = np.array([c + signs[l][0] * foot_x_m * fwd + signs[l][1] * foot_y_m * left for l in LIMBS])
-    feet[:, 2] = terrain.height(feet[:, 0], feet[:, 1])
+    feet[:, 2] = [resting_height_m(terrain, x, y, model.palm_radius_m) for x, y in feet[:, :2]]
     pose, _ = stance_pose(feet, params.nominal_height_m, fwd)
     feet_base = (feet - pose.pos_m) @ pose.rot
     try:
@@ -188,7 +189,7 @@ class _PlannerBase(ABC):
         R0 = quat_to_rot(start.base_quat_xyzw)
         h = math.radians(p.heading_deg)
         foothold = feet[i] + p.stride_m * np.array([math.cos(h), math.sin(h), 0.0])
-        foothold[2] = float(self.terrain.height(foothold[0], foothold[1]))
+        foothold[2] = resting_height_m(self.terrain, foothold[0], foothold[1], model.palm_radius_m)
         new_feet = feet.copy()
         new_feet[i] = foothold
         target, plane = stance_pose(new_feet, p.nominal_height_m, R0[:, 0])

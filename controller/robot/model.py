@@ -115,6 +115,7 @@ class RobotModel:
         self.total_mass_kg = float(sum(inertia.mass for inertia in model.inertias))
         self.limb_geometry = tuple(self._read_limb(i, limb) for i, limb in enumerate(LIMBS))
         self.base_box_m, self.base_low_m = self._read_base_box(text)
+        self.palm_radius_m = self._read_palm_radius(text)
 
     # ------------------------------------------------------------------ description
     def _read_limb(self, i: int, limb: str) -> LimbGeometry:
@@ -158,6 +159,17 @@ class RobotModel:
                 z0 = float(origin.get("xyz", "0 0 0").split()[2]) if origin is not None else 0.0
                 return size, float(size[2] / 2 - z0)
         raise ModelError(f"{self.urdf_path}: base_link needs a box collision shape (its lower face is b_low)")
+
+    def _read_palm_radius(self, text: str) -> float:
+        """Radius of the palm's collision sphere (the same on every foot): what touches the ground first."""
+        radii = set()
+        for link in ET.fromstring(text).iter("link"):
+            if link.get("name") in self.foot_frames:
+                sphere = link.find("collision/geometry/sphere")
+                radii.add(float(sphere.get("radius")) if sphere is not None else 0.0)
+        if len(radii) != 1:
+            raise ModelError(f"{self.urdf_path}: every foot link needs the same palm collision sphere, got {sorted(radii)}")
+        return radii.pop()
 
     @property
     def pinocchio_model(self) -> pin.Model:

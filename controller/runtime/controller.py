@@ -13,7 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import Command, GripperCommand, GripperState, RobotState
+from controller.errors import PlanningError
+from controller.planning.basemove import refit_base_move
 from controller.planning.step import StanceState, StepPlan, Trajectory
+from controller.robot.model import RobotModel
 from controller.runtime.gait import GaitInputs, GaitStateMachine, GaitTimeouts, Phase, TERMINAL
 from controller.runtime.monitor import MonitorLimits, Reaction, ReactionMonitor
 from controller.runtime.planner_worker import PlannerWorker
@@ -38,6 +41,7 @@ class ControllerParams:
     max_step_rad: float
     max_missed_reads: int
     init_joints_rad: np.ndarray  # stance INIT reaches when the robot does not already hold
+    limit_margin_rad: float = 0.0  # the planners' joint-limit margin (re-fits use it too)
     init_tolerance_rad: float = 0.01
     settle_s: float = 0.5  # time a terminal phase is held before the run counts as finished
     torque_off_when_stopped: bool = False
@@ -47,8 +51,9 @@ class Controller:
     """One robot, one gait: call :meth:`update` once per control period."""
 
     def __init__(self, params: ControllerParams, worker: PlannerWorker, initial: StanceState,
-                 stop: StopRequests | None = None) -> None:
+                 stop: StopRequests | None = None, model: RobotModel | None = None) -> None:
         self.p = params
+        self.model = model  # for re-fitting the base move to the measured feet; None: follow the plan as is
         self.worker = worker
         self.initial = initial
         self.stop = stop or StopRequests()
@@ -71,6 +76,9 @@ class Controller:
         self._target_acc = np.zeros(n)
         self._started = False
         self._init_closed = False
+        self._measured: np.ndarray | None = None
+        self._relaxed = np.zeros(n)  # RELEASE: where the swing limb was relaxed (held until the swing)
+        self._swing_offset = np.zeros(n)  # SWING: relaxed - planned start, faded out over the swing
         self._grippers_out = [GripperCommand.KEEP] * len(params.limbs)
 
     # ------------------------------------------------------------------ the cycle
@@ -111,13 +119,15 @@ class Controller:
             self.machine.go(t, Phase.HOLD, f"no plan for step {self.machine.step}: {self.plan_errors[-1]}")
         new_phase = self.machine.tick(inputs)
         if new_phase is not phase:
-            self._enter(new_phase, phase)
+            self._enter(new_phase, phase, state)
+            new_phase = self.machine.phase
         self._grippers_out[:] = self.machine.gripper_commands
         if new_phase is Phase.INIT and inputs.init_reached and not self._init_closed:
             self._init_closed = True
             for i, s in enumerate(state.grippers):
                 if s is not GripperState.HOLDING:
                     self._grippers_out[i] = GripperCommand.CLOSE
+        self._measured = state.joint_pos_rad if state.valid else None
         self._set_target(new_phase)
         if new_phase is Phase.ESTOP:
             self.smoother.reset(state.joint_pos_rad)
@@ -176,22 +186,54 @@ class Controller:
             return self.plan.base_move
         return None
 
-    def _enter(self, new: Phase, old: Phase) -> None:
+    def _enter(self, new: Phase, old: Phase, state: RobotState) -> None:
+        if new is Phase.RELEASE:
+            self._relaxed[:] = 0.0
         if new is Phase.RELEASE and self.next_plan is not None:
             self.plan, self.next_plan = self.next_plan, None
+        if new is Phase.BASE_MOVE and self.plan is not None:
+            if self.model is not None:
+                try:
+                    feet = self.model.feet_in_base(state.joint_pos_rad)
+                    self.plan = refit_base_move(self.model, self.plan, feet,
+                                                margin_rad=self.p.limit_margin_rad)
+                except PlanningError as exc:
+                    self.machine.go(state.t_s, Phase.HOLD, f"base move after the grasp: {exc}")
+                    new = Phase.HOLD
+            # the next step starts where this one really ends: plan it now, from the fitted base move
             nxt = self.machine.step + 1
-            if nxt < self.p.steps_total:
+            if new is Phase.BASE_MOVE and nxt < self.p.steps_total:
                 self.worker.request(nxt, self.plan.end, self.p.order[nxt % len(self.p.order)])
+        if new is Phase.SWING and self.plan is not None:
+            # start the swing from where the limb really is, not with a jump to the plan's first sample
+            self._swing_offset[:] = 0.0
+            i = self.machine.limb_index
+            sl = slice(3 * i, 3 * i + 3)
+            self._swing_offset[sl] = self._relaxed[sl] - self.plan.swing.joints_rad[0, sl]
         if new in (Phase.SWING, Phase.BASE_MOVE):
             self.tau_s = 0.0
         if new in TERMINAL or new is Phase.WAIT:
             # freeze where the smoothed command is: Ruckig brings the joints to rest, jerk-limited
             self._target[:] = self.smoother.position_rad
 
+    def _add_swing_offset(self, duration_s: float) -> None:
+        """Fade the start offset out over the swing (quintic: no velocity or acceleration steps)."""
+        if not np.any(self._swing_offset):
+            return
+        u = min(max(self.tau_s / duration_s, 0.0), 1.0)
+        keep = 1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+        dkeep = -30.0 * u * u * (1.0 - u) ** 2 / duration_s
+        ddkeep = -60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / duration_s ** 2
+        self._target += keep * self._swing_offset
+        self._target_vel += dkeep * self._swing_offset
+        self._target_acc += ddkeep * self._swing_offset
+
     def _set_target(self, phase: Phase) -> None:
         traj = self._trajectory(phase)
         if traj is not None:
             traj.sample_into(min(self.tau_s, traj.duration_s), self._target, self._target_vel, self._target_acc)
+            if phase is Phase.SWING:
+                self._add_swing_offset(traj.duration_s)
             self._target_vel *= self.time_scale
             self._target_acc *= self.time_scale * self.time_scale
             if self.tau_s >= traj.duration_s:
@@ -206,3 +248,12 @@ class Controller:
             self._target[:] = self.plan.swing.joints_rad[-1]
         elif phase is Phase.RELEASE and self.plan is not None:
             self._target[:] = self.plan.swing.joints_rad[0]
+            i = self.machine.limb_index
+            sl = slice(3 * i, 3 * i + 3)
+            if self.machine.unloading and self._measured is not None:
+                # relax the swing limb where it stands: its servo stops pushing, so the hold it is about
+                # to let go of carries nothing and the release does not jolt the other grippers
+                self._relaxed[sl] = self._measured[sl]
+            elif not self.machine.unloading and not np.any(self._relaxed[sl]):
+                self._relaxed[sl] = self._target[sl]
+            self._target[sl] = self._relaxed[sl]

@@ -1,6 +1,7 @@
 """The gait state machine: which phase the robot is in, since when, and why it changed.
 
-Per step: RELEASE (open the swing gripper, wait until it reports open) -> SWING (follow the plan) ->
+Per step: RELEASE (unload the swing limb for ``unload_s`` so its hold carries nothing, then open the
+gripper and wait until it reports open) -> SWING (follow the plan) ->
 GRASP (close, wait for a confirmed hold; retry by the config's rule) -> BASE_MOVE (all grippers
 holding) -> the next limb. Around it: INIT (torque on, grippers closed, reach the stance), WAIT (the
 next plan is late: hold the stance until it comes), HOLD (keep position, grippers closed), FAULT,
@@ -52,6 +53,7 @@ class GaitTimeouts:
     release_s: float
     grasp_s: float
     grasp_retries: int
+    unload_s: float = 0.0  # RELEASE: time the swing limb is relaxed before its gripper opens
 
 
 @dataclass
@@ -86,6 +88,7 @@ class GaitStateMachine:
         self.hold_reason = ""
         self._retries_left = timeouts.grasp_retries
         self._regrasp_opening = False
+        self._opened = False  # RELEASE: the open command has gone out
         self._stopping = ""  # controlled stop pending until the feet are safe
         self.gripper_commands: list[GripperCommand] = [GripperCommand.CLOSE] * len(limbs)
 
@@ -131,6 +134,9 @@ class GaitStateMachine:
             if self.phase in ALL_HOLDING:
                 self._hold(t, self._stopping)
                 return self.phase
+            if self.phase is Phase.RELEASE and not self._opened:  # never opened: just hold
+                self._hold(t, self._stopping)
+                return self.phase
             if self.phase is Phase.RELEASE:  # the foot never left: close it again, then hold
                 self.go(t, Phase.GRASP, f"{self._stopping}: cancel release of {self.limb}")
                 self._start_grasp()
@@ -149,7 +155,18 @@ class GaitStateMachine:
         if g.plan_ready:
             self._release(g.t_s, f"plan for step {self.step} ready")
 
+    @property
+    def unloading(self) -> bool:
+        """RELEASE, before the gripper is told to open: the swing limb is being relaxed."""
+        return self.phase is Phase.RELEASE and not self._opened
+
     def _tick_release(self, g: GaitInputs) -> None:
+        if not self._opened:
+            if g.t_s - self.since_s >= self.timeouts.unload_s - 1e-9:
+                self._opened = True
+                self.since_s = g.t_s
+                self.gripper_commands[self.limb_index] = GripperCommand.OPEN
+            return
         state = g.grippers[self.limb_index]
         if state is GripperState.OPEN:
             self.go(g.t_s, Phase.SWING, f"gripper {self.limb} open")
@@ -213,7 +230,8 @@ class GaitStateMachine:
 
     def _release(self, t_s: float, cause: str) -> None:
         self.go(t_s, Phase.RELEASE, cause)
-        self.gripper_commands[self.limb_index] = GripperCommand.OPEN
+        self._opened = False
+        self._tick_release(GaitInputs(t_s=t_s, grippers=()))  # opens at once when unload_s is 0
 
     def _start_grasp(self) -> None:
         self._retries_left = self.timeouts.grasp_retries

@@ -18,8 +18,11 @@ def write(tmp_path, text):
 def test_shipped_config_holds_the_papers_asteroid_case():
     cfg = load_config(DEFAULT_CONFIG)
     assert cfg.gait.stride_m == 0.08 and cfg.gait.step_height_m == 0.04
-    assert cfg.gait.swing_s == 1.75 and cfg.gait.base_move_s == 1.75
-    assert 2 * 4 * cfg.gait.swing_s == pytest.approx(14.0)  # T = 2 n T_sw
+    assert cfg.gait.swing_s == 1.75
+    # the paper's support phase (1.75 s) = unload + release + base move + grasp; T = 2 n T_sw = 14 s
+    support = cfg.gait.unload_s + cfg.sim.gripper_open_s + cfg.gait.base_move_s + cfg.sim.gripper_close_s
+    assert support == pytest.approx(1.75)
+    assert 4 * (cfg.gait.swing_s + support) == pytest.approx(14.0)
     assert cfg.gait.order[:2] == ("lh", "rh"), "rear limbs first"
     assert (cfg.ramp.c1, cfg.ramp.c2, cfg.ramp.c3, cfg.ramp.h_add_m) == (7.0, 1.75, 30.0, 0.02)
     assert cfg.sim.gravity_m_s2 == pytest.approx((0, 0, -9.81e-6))
@@ -53,7 +56,7 @@ def test_empty_file_gives_the_defaults(tmp_path):
     ("[sim.terrain]\nhurst = 1.5\n", "sim.terrain.hurst", "< 1"),
     ("[sim]\nterrain = 3\n", "sim.terrain", "a table"),
     ("[warp_drive]\non = true\n", "warp_drive", "unknown key"),
-    ("[monitor]\nlin_warn_m_s2 = 0.5\n", "monitor.lin_slow_m_s2", "warn <= slow <= stop"),
+    ("[monitor]\nlin_warn_m_s2 = 0.9\n", "monitor.lin_slow_m_s2", "warn <= slow <= stop"),
 ])
 def test_bad_values_name_the_file_and_the_key(tmp_path, text, key, expected):
     path = write(tmp_path, text)

@@ -1,0 +1,118 @@
+"""`astroclimb sim`: the main job — the controller walking HubRobo on the simulated asteroid."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="walk HubRobo across a simulated asteroid (pybullet) and print a summary")
+    add_sim_args(p)
+    p.set_defaults(func=run)
+
+
+def add_sim_args(p: argparse.ArgumentParser) -> None:
+    """The flags `sim` shares with `hil` and `compare`."""
+    add_config_arg(p)
+    add_json_arg(p)
+    p.add_argument("--planner", choices=("ramp", "baseline"), default="ramp",
+                   help="RAMP (the paper's method) or the paper's baseline (default ramp)")
+    p.add_argument("--terrain-seed", type=int, default=None, help="fractal terrain seed (default: the config's)")
+    p.add_argument("--sigma", type=float, default=None, help="terrain elevation std, m (default: the config's, 0.03)")
+    p.add_argument("--hurst", type=float, default=None,
+                   help="terrain roughness, Hurst exponent in (0, 1): lower is rougher (default: the config's)")
+    p.add_argument("--cycles", type=int, default=1, help="gait cycles to walk (4 steps each; default 1)")
+    p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the config's)")
+    p.add_argument("--realtime", action="store_true", help="pace the lockstep loop to wall-clock (for a viewer)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def check_sim_args(args: argparse.Namespace) -> None:
+    from controller.errors import ConfigError
+
+    if args.cycles < 0:
+        raise ConfigError(f"--cycles: expected a whole number >= 0, got {args.cycles}")
+    if args.sigma is not None and not 0.0 <= args.sigma <= 0.5:
+        raise ConfigError(f"--sigma: expected a number in [0, 0.5] m, got {args.sigma}")
+    if args.hurst is not None and not 0.0 < args.hurst < 1.0:
+        raise ConfigError(f"--hurst: expected a number in (0, 1), got {args.hurst}")
+    if args.rate is not None and not 10.0 <= args.rate <= 2000.0:
+        raise ConfigError(f"--rate: expected a number in [10, 2000] Hz, got {args.rate}")
+
+
+def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=None) -> dict[str, Any]:
+    """Run one simulated walk for the parsed flags; returns the JSON summary."""
+    from controller.cli.sim_setup import build_sim
+    from controller.cli.walk import planner_factory, run_walk, walk_summary
+    from controller.planning.ramp import stance_from_joints
+    from controller.robot.model import RobotModel
+
+    check_sim_args(args)
+    rate = args.rate or cfg.loop.rate_hz
+    setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst)
+    spawn = setup.spawn
+    initial = stance_from_joints(RobotModel(cfg.urdf_path), spawn.joint_pos_rad, spawn.base_pos_m,
+                                 spawn.base_quat_xyzw)
+    backend = setup.backend
+    backend.open(1.0 / rate)
+    steps = 4 * args.cycles
+    try:
+        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate),
+                          steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=on_cycle,
+                          max_s=60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0),
+                          progress=not args.quiet, make_telemetry=make_telemetry,
+                          telemetry_context={"terrain": setup.terrain, "truth": setup.truth,
+                                             "mass_kg": RobotModel(cfg.urdf_path).total_mass_kg})
+    finally:
+        backend.close()
+    summary = walk_summary(result, args.planner)
+    truth = setup.truth.summary()
+    seed = cfg.sim.terrain.seed if args.terrain_seed is None else args.terrain_seed
+    walking = summary["walking_time_s"]
+    summary.update({
+        "terrain_seed": seed,
+        "sigma_m": cfg.sim.terrain.sigma_m if args.sigma is None else args.sigma,
+        "hurst": cfg.sim.terrain.hurst if args.hurst is None else args.hurst,
+        "cycles_requested": args.cycles,
+        "steps_requested": steps,
+        "sim_time_s": truth.duration_s,
+        "distance_m": truth.distance_walked_m,
+        "speed_m_s": truth.distance_walked_m / walking if walking > 0 else 0.0,
+        "detachments": [{"time_s": d.t_s, "limb": d.limb, "force_n": d.magnitude_n}
+                        for d in setup.truth.detachments],
+        "max_contact_force_n": truth.max_hold_force_n,
+        "max_body_contact_force_n": truth.max_body_contact_force_n,
+        "min_gia_margin": truth.min_gia_margin_m_s2,
+        "holding_force_n": cfg.sim.holding_force_n,
+    })
+    return summary
+
+
+def human_summary(r: dict[str, Any]) -> str:
+    lines = [f"planner {r['planner']}, terrain seed {r['terrain_seed']} (sigma {r['sigma_m'] * 1000:.0f} mm, "
+             f"Hurst {r['hurst']:.2f})",
+             f"  steps completed     {r['steps_completed']} of {r['steps_requested']}  (ended in {r['final_phase']}"
+             + (f": {r['hold_reason']}" if r['hold_reason'] else "") + ")",
+             f"  sim time            {r['sim_time_s']:.2f} s   walking {r['walking_time_s']:.2f} s",
+             f"  distance            {r['distance_m'] * 100:.2f} cm   speed {r['speed_m_s'] * 100:.3f} cm/s",
+             f"  max contact force   {r['max_contact_force_n']:.3f} N   (holding limit {r['holding_force_n']:.2f} N)",
+             f"  min GIA margin      {r['min_gia_margin']:.4g} m/s^2",
+             f"  detachments         {len(r['detachments'])}"]
+    lines += [f"    t = {d['time_s']:.3f} s  {d['limb']}  {d['force_n']:.3f} N" for d in r["detachments"][:8]]
+    lines.append(f"  monitor events      {len(r['monitor_events'])}"
+                 + (f"  (highest: {max(e['level'] for e in r['monitor_events'])})" if r['monitor_events'] else ""))
+    lp = r["loop"]
+    lines.append(f"  loop                {lp['rate_hz']:.0f} Hz, {lp['cycles']} cycles, {lp['overruns']} overruns, "
+                 f"compute p50 {lp['compute_p50_s'] * 1e6:.0f} us / p99 {lp['compute_p99_s'] * 1e6:.0f} us / "
+                 f"max {lp['compute_max_s'] * 1e3:.2f} ms")
+    lines.append(f"  planning            median {r['plan_wall_median_s'] * 1e3:.1f} ms, max {r['plan_wall_max_s'] * 1e3:.1f} ms per step")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = simulate(config_of(args), args)
+    emit(summary, args.json, human_summary)
+    return 0

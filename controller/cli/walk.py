@@ -1,0 +1,144 @@
+"""Compose and run one walk: a backend, a planner, the controller and the loop (shared by sim, hil, run).
+
+This is composition-root code: it picks the planner by name and wires the planner worker, the
+controller and the fixed-rate loop around whatever backend the caller built. The backend decides
+lockstep or real time; the same controller runs on both.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from controller.backend import Backend, Command, RobotState
+from controller.config import Config
+from controller.errors import AstroclimbError
+from controller.planning.step import StanceState, StepPlanner
+from controller.robot.model import RobotModel
+from controller.runtime.controller import Controller
+from controller.runtime.gait import Phase
+from controller.runtime.loop import FixedRateLoop, LoopStats, setup_realtime
+from controller.runtime.params import controller_params
+from controller.runtime.planner_worker import PlannerWorker
+from controller.runtime.safety import StopRequests
+from controller.terrain import Terrain
+
+PLANNERS = ("ramp", "baseline")
+
+
+def planner_factory(name: str, cfg: Config, terrain: Terrain, rate_hz: float) -> Callable[[], StepPlanner]:
+    """A factory the worker thread calls to build its own planner (and its own RobotModel)."""
+    from controller.planning.ramp import BaselinePlanner, PlannerParams, RampPlanner
+
+    if name not in PLANNERS:
+        raise AstroclimbError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")
+    params = PlannerParams.from_config(cfg, dt_s=1.0 / rate_hz)
+    cls = RampPlanner if name == "ramp" else BaselinePlanner
+
+    def make() -> StepPlanner:
+        return cls(RobotModel(cfg.urdf_path), terrain, params)
+
+    return make
+
+
+@dataclass
+class WalkResult:
+    """What a walk leaves behind for the summary."""
+
+    controller: Controller
+    loop: LoopStats
+    warnings: list[str] = field(default_factory=list)
+    walk_start_s: float = 0.0  # backend time of the first release
+    walk_end_s: float = 0.0  # backend time when the last step finished (or the run ended)
+    plan_wall_s: list[float] = field(default_factory=list)
+
+
+def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: Callable[[], StepPlanner],
+             *, steps: int, rate_hz: float, paced: bool, stop: StopRequests | None = None,
+             on_cycle: Callable[[int, RobotState, Command], None] | None = None,
+             realtime_os: bool = False, max_s: float | None = None, progress: bool = True,
+             make_telemetry: Callable[..., object] | None = None,
+             telemetry_context: dict | None = None) -> WalkResult:
+    """Drive ``steps`` gait steps from ``initial`` on an opened ``backend``; returns when done or held.
+
+    ``make_telemetry(controller=, loop=, **telemetry_context)`` may return an object with ``on_cycle``
+    and ``close()`` (or None); it is closed (flushed) when the walk ends, however it ends.
+    """
+    model = RobotModel(cfg.urdf_path)
+    params = controller_params(cfg, model, steps, rate_hz=rate_hz)
+    stop = stop or StopRequests()
+    worker = PlannerWorker(make_planner, deterministic=backend.lockstep)
+    worker.start()
+    controller = Controller(params, worker, initial, stop, model=model)
+    warnings = setup_realtime() if realtime_os else []
+    loop = FixedRateLoop(rate_hz, paced=paced)
+    telemetry = make_telemetry(controller=controller, loop=loop, **(telemetry_context or {})) \
+        if make_telemetry is not None else None
+    result = WalkResult(controller, None)  # type: ignore[arg-type]
+    last_step = [-1]
+    t_wall0 = time.perf_counter()
+
+    def cycle(k: int, state: RobotState, command: Command) -> None:
+        m = controller.machine
+        if result.walk_start_s == 0.0 and m.phase is Phase.RELEASE:
+            result.walk_start_s = state.t_s
+        if m.step != last_step[0]:
+            last_step[0] = m.step
+            result.walk_end_s = state.t_s
+            if progress and m.step > 0:
+                print(f"  step {m.step}/{steps} done at t = {state.t_s:7.2f} s "
+                      f"({time.perf_counter() - t_wall0:5.1f} s wall)", file=sys.stderr, flush=True)
+        if on_cycle is not None:
+            on_cycle(k, state, command)
+        if telemetry is not None:
+            telemetry.on_cycle(k, state, command)
+
+    max_cycles = None if max_s is None else int(max_s * rate_hz)
+    restore = stop.install_signal_handlers()
+    try:
+        stats = loop.run(backend, controller, max_cycles=max_cycles, on_cycle=cycle)
+    finally:
+        restore()
+        worker.close()
+        if telemetry is not None:
+            telemetry.close()
+    result.loop = stats
+    result.warnings = warnings
+    result.plan_wall_s = list(worker.planned_wall_s)
+    if controller.phase is not Phase.DONE or result.walk_end_s == 0.0:
+        result.walk_end_s = controller.t_s
+    return result
+
+
+def walk_summary(result: WalkResult, planner: str) -> dict:
+    """The controller's side of a run summary (the backend adds what only it knows)."""
+    c = result.controller
+    m = c.machine
+    walking_s = max(result.walk_end_s - result.walk_start_s, 0.0)
+    plan = np.array(result.plan_wall_s) if result.plan_wall_s else np.zeros(1)
+    loop = result.loop
+    return {
+        "planner": planner,
+        "steps_completed": m.step,
+        "final_phase": m.phase.value,
+        "hold_reason": m.hold_reason,
+        "walking_time_s": walking_s,
+        "transitions": [{"t_s": t.t_s, "step": t.step, "limb": t.limb, "from": t.source.value,
+                         "to": t.target.value, "cause": t.cause} for t in m.transitions],
+        "monitor_events": [{"t_s": e.t_s, "level": e.level.name.lower(), "lin_acc_m_s2": e.lin_acc_m_s2,
+                            "ang_acc_rad_s2": e.ang_acc_rad_s2} for e in c.monitor.events],
+        "plan_errors": list(c.plan_errors),
+        "plan_wall_median_s": float(np.median(plan)),
+        "plan_wall_max_s": float(plan.max()),
+        "commands_clamped": c.guard.clamped,
+        "commands_rejected": c.guard.rejected,
+        "loop": {"rate_hz": loop.rate_hz, "cycles": loop.cycles, "overruns": loop.overruns,
+                 "compute_p50_s": loop.compute_p50_s, "compute_p99_s": loop.compute_p99_s,
+                 "compute_max_s": loop.compute_max_s, "lateness_p99_s": loop.lateness_p99_s,
+                 "read_p50_s": loop.read_p50_s, "write_p50_s": loop.write_p50_s, "wall_s": loop.wall_s},
+        "warnings": result.warnings,
+    }
