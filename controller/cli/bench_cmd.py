@@ -11,6 +11,7 @@ BENCHES: tuple[str, ...] = (
     "controller.cli.bench_sim",
     "controller.cli.bench_plan",
     "controller.cli.bench_telemetry",
+    "controller.cli.bench_loop",
 )
 
 

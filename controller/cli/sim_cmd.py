@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
@@ -28,6 +29,23 @@ def add_sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the config's)")
     p.add_argument("--realtime", action="store_true", help="pace the lockstep loop to wall-clock (for a viewer)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    from controller.cli.telemetry_args import add_rerun_args
+
+    add_rerun_args(p)
+
+
+def telemetry_maker(args: argparse.Namespace, cfg: Any):
+    """What run_walk calls to start the run's telemetry (None when --rerun is off)."""
+    if getattr(args, "rerun", "off") == "off":
+        return None
+    from controller.cli.telemetry_args import telemetry_from_args, truth_from_ground_truth
+
+    def make(*, controller, loop, terrain, truth, mass_kg):
+        return telemetry_from_args(args, controller=controller, loop=loop, terrain=terrain,
+                                   truth=truth_from_ground_truth(truth, mass_kg), cfg=cfg,
+                                   announce=lambda text: print(text, file=sys.stderr, flush=True))
+
+    return make
 
 
 def check_sim_args(args: argparse.Namespace) -> None:
@@ -44,13 +62,18 @@ def check_sim_args(args: argparse.Namespace) -> None:
 
 
 def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=None) -> dict[str, Any]:
-    """Run one simulated walk for the parsed flags; returns the JSON summary."""
+    """Run one simulated walk for the parsed flags; returns the JSON summary.
+
+    Telemetry follows the ``--rerun`` flags unless ``make_telemetry`` is given.
+    """
     from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
 
     check_sim_args(args)
+    if make_telemetry is None:
+        make_telemetry = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
     setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst)
     spawn = setup.spawn
@@ -62,7 +85,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     try:
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate),
                           steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=on_cycle,
-                          max_s=60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0),
+                          max_s=getattr(args, "max_s", None)
+                          or 60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0),
                           progress=not args.quiet, make_telemetry=make_telemetry,
                           telemetry_context={"terrain": setup.terrain, "truth": setup.truth,
                                              "mass_kg": RobotModel(cfg.urdf_path).total_mass_kg})

@@ -7,6 +7,7 @@ lockstep or real time; the same controller runs on both.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
@@ -55,6 +56,7 @@ class WalkResult:
     walk_start_s: float = 0.0  # backend time of the first release
     walk_end_s: float = 0.0  # backend time when the last step finished (or the run ended)
     plan_wall_s: list[float] = field(default_factory=list)
+    telemetry: dict | None = None  # the telemetry's own figures (rows, drops, push cost), if it ran
 
 
 def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: Callable[[], StepPlanner],
@@ -71,7 +73,9 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     model = RobotModel(cfg.urdf_path)
     params = controller_params(cfg, model, steps, rate_hz=rate_hz)
     stop = stop or StopRequests()
-    worker = PlannerWorker(make_planner, deterministic=backend.lockstep)
+    # against a lockstep simulator run as fast as it goes, time is virtual: waiting for a plan costs no
+    # deadline and keeps runs reproducible. Paced to wall-clock (or on hardware) the loop never waits.
+    worker = PlannerWorker(make_planner, deterministic=backend.lockstep and not paced)
     worker.start()
     controller = Controller(params, worker, initial, stop, model=model)
     warnings = setup_realtime() if realtime_os else []
@@ -105,7 +109,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
         restore()
         worker.close()
         if telemetry is not None:
-            telemetry.close()
+            tstats = telemetry.close()
+            result.telemetry = dataclasses.asdict(tstats) if dataclasses.is_dataclass(tstats) else None
     result.loop = stats
     result.warnings = warnings
     result.plan_wall_s = list(worker.planned_wall_s)
@@ -141,4 +146,5 @@ def walk_summary(result: WalkResult, planner: str) -> dict:
                  "compute_max_s": loop.compute_max_s, "lateness_p99_s": loop.lateness_p99_s,
                  "read_p50_s": loop.read_p50_s, "write_p50_s": loop.write_p50_s, "wall_s": loop.wall_s},
         "warnings": result.warnings,
+        "telemetry": result.telemetry,
     }

@@ -8,6 +8,7 @@ inside the limits, and finite.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +69,7 @@ class Controller:
         self.next_plan: StepPlan | None = None
         self.plan_errors: list[str] = []
         self.tau_s = 0.0  # time along the current trajectory (slows with the monitor)
+        self.wait_s = 0.0  # this cycle's time spent waiting for a plan (deterministic runs only)
         self.time_scale = 1.0
         self.t_s = 0.0
         self.cycles = 0
@@ -96,6 +98,7 @@ class Controller:
         dt = self.p.period_s
         self.t_s = t
         self.cycles += 1
+        self.wait_s = 0.0
         if not self._started:
             self._start(state)
         tripped = self.watchdog.update(state)
@@ -168,7 +171,9 @@ class Controller:
             return
         if self.machine.phase not in (Phase.INIT, Phase.WAIT, Phase.BASE_MOVE):
             return  # the next plan is only needed at the end of the base move; don't block earlier
+        t0 = time.perf_counter()
         outcome = self.worker.poll(step)
+        self.wait_s += time.perf_counter() - t0 if self.worker.deterministic else 0.0
         if outcome is None:
             return
         self.worker.discard(step)

@@ -223,7 +223,9 @@ class GaitStateMachine:
 
     # ------------------------------------------------------------------ helpers
     def _next_step(self, g: GaitInputs, cause: str) -> None:
-        if g.plan_ready:
+        if self.step >= self.steps_total:
+            self.go(g.t_s, Phase.DONE, f"{cause}; {self.steps_total} steps completed")
+        elif g.plan_ready:
             self._release(g.t_s, cause)
         else:
             self.go(g.t_s, Phase.WAIT, f"{cause}; plan for step {self.step} not ready: holding the stance")

@@ -179,7 +179,8 @@ class FixedRateLoop:
                 t3 = clock()
                 if on_cycle is not None:
                     on_cycle(k, state, command)
-                rec.record(max(t0 - deadline, 0.0) if self.paced else 0.0, t1 - t0, t2 - t1, t3 - t2)
+                waited = getattr(controller, "wait_s", 0.0)  # a deterministic plan wait is not compute
+                rec.record(max(t0 - deadline, 0.0) if self.paced else 0.0, t1 - t0, t2 - t1 - waited, t3 - t2)
                 k += 1
                 if self.paced:
                     now = clock()

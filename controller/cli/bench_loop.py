@@ -1,0 +1,74 @@
+"""`astroclimb bench loop`: the full controller against the simulated robot at 500 Hz, paced to wall-clock.
+
+What it measures is the loop, not the physics: compute is the controller's own update (gait, plan
+sampling, Ruckig, monitor, guards), lateness is how late each cycle woke after its deadline, and the
+backend's read and write (here: stepping pybullet) are reported separately. The robot walks RAMP steps
+meanwhile, so the planner thread is busy as it would be on the robot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("loop", help="controller loop timing at 500 Hz against the simulated robot (wall-clock paced)")
+    add_config_arg(p)
+    add_json_arg(p)
+    p.add_argument("--seconds", type=float, default=20.0, help="length of the run, s (default 20)")
+    p.add_argument("--rate", type=float, default=500.0, help="control rate, Hz (default 500)")
+    p.add_argument("--switch-interval", type=float, default=2e-4,
+                   help="Python's thread switch interval during the run, s (default 2e-4: the loop thread "
+                        "gets the interpreter back from the planner within that)")
+    from controller.cli.telemetry_args import add_rerun_args
+
+    add_rerun_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from controller.cli.sim_cmd import simulate
+
+    cfg = config_of(args)
+    if not 1.0 <= args.seconds <= 3600.0:
+        from controller.errors import ConfigError
+        raise ConfigError(f"--seconds: expected a number in [1, 3600], got {args.seconds}")
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(args.switch_interval)
+    try:
+        sim_args = argparse.Namespace(**vars(args))
+        sim_args.planner, sim_args.terrain_seed, sim_args.sigma, sim_args.hurst = "ramp", None, None, None
+        sim_args.cycles = max(1, math.ceil(args.seconds / 14.0))
+        sim_args.realtime, sim_args.quiet = True, True
+        sim_args.max_s = args.seconds
+        summary = simulate(cfg, sim_args)
+    finally:
+        sys.setswitchinterval(old)
+    loop = summary["loop"]
+    result: dict[str, Any] = {
+        "rate_hz": loop["rate_hz"], "cycles": loop["cycles"], "seconds": loop["wall_s"],
+        "compute_p50_s": loop["compute_p50_s"], "compute_p99_s": loop["compute_p99_s"],
+        "compute_max_s": loop["compute_max_s"], "lateness_p99_s": loop["lateness_p99_s"],
+        "overruns": loop["overruns"], "overrun_fraction": loop["overruns"] / max(loop["cycles"], 1),
+        "read_p50_s": loop["read_p50_s"], "write_p50_s": loop["write_p50_s"],
+        "steps_completed": summary["steps_completed"], "telemetry": summary.get("telemetry"),
+        "rerun": args.rerun,
+    }
+
+    def human(r: dict[str, Any]) -> str:
+        return "\n".join([
+            f"controller loop at {r['rate_hz']:.0f} Hz, paced to wall-clock, {r['cycles']} cycles in {r['seconds']:.1f} s"
+            f" (telemetry: {r['rerun']}), RAMP walking ({r['steps_completed']} steps)",
+            f"  compute (controller.update)   p50 {r['compute_p50_s'] * 1e6:7.1f} us   p99 {r['compute_p99_s'] * 1e6:7.1f} us"
+            f"   max {r['compute_max_s'] * 1e3:6.2f} ms",
+            f"  wake-up lateness              p99 {r['lateness_p99_s'] * 1e6:7.1f} us",
+            f"  backend read / write (sim)    p50 {r['read_p50_s'] * 1e6:7.1f} us / {r['write_p50_s'] * 1e6:7.1f} us",
+            f"  overruns                      {r['overruns']} ({100 * r['overrun_fraction']:.3f} % of cycles)"])
+
+    emit(result, args.json, human)
+    return 0
