@@ -61,10 +61,13 @@ def check_sim_args(args: argparse.Namespace) -> None:
         raise ConfigError(f"--rate: expected a number in [10, 2000] Hz, got {args.rate}")
 
 
-def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=None) -> dict[str, Any]:
+def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=None,
+             on_truth=None) -> dict[str, Any]:
     """Run one simulated walk for the parsed flags; returns the JSON summary.
 
-    Telemetry follows the ``--rerun`` flags unless ``make_telemetry`` is given.
+    Telemetry follows the ``--rerun`` flags unless ``make_telemetry`` is given. ``on_truth(truth)``, if
+    given, is called with the run's ``sim.truth.GroundTruth`` once the walk ends (e.g. to keep its time
+    series, as `compare` does), so nothing extra runs on the loop.
     """
     from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary
@@ -92,6 +95,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
                                              "mass_kg": RobotModel(cfg.urdf_path).total_mass_kg})
     finally:
         backend.close()
+    if on_truth is not None:
+        on_truth(setup.truth)
     summary = walk_summary(result, args.planner)
     truth = setup.truth.summary()
     seed = cfg.sim.terrain.seed if args.terrain_seed is None else args.terrain_seed
