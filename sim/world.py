@@ -531,11 +531,11 @@ class World:
             if self._ground_pending and self._step % 5 == 0:
                 self._restore_ground_contacts()
 
-    def _restore_ground_contacts(self, clear_m: float = 2e-4) -> None:
-        """Give released palms their ground collision back once they are ``clear_m`` off the ground."""
+    def _restore_ground_contacts(self, clear_m: float = 0.0) -> None:
+        """Give released palms their ground collision back as soon as they are not inside the ground."""
         still = []
         for i in self._ground_pending:
-            if self._body_gap(self._foot_ids[i], probe_m=clear_m + 1e-3) > clear_m:
+            if self._body_gap(self._foot_ids[i], probe_m=clear_m + 1e-3) >= clear_m:
                 p.setCollisionFilterPair(self._robot, self._terrain_id, self._foot_ids[i], -1,
                                          enableCollision=1, physicsClientId=self._cid)
                 self._ground_off[i] = False
@@ -573,6 +573,8 @@ class World:
         # a released palm gets its ground contact back only once it is clear of the ground: a palm that
         # sagged into the slope while held would otherwise be kicked out by the contact solver
         self._ground_pending = [i for i in range(N_LIMBS) if ground_off[i] and not self._held_l[i]]
+        if self._ground_pending:
+            self._restore_ground_contacts()
         self._any_held = any(self._held_l)
         self._anchors_l = [tuple(float(v) for v in g.anchor_m) for g in self._grippers]
         self._normals_l = [tuple(float(v) for v in g.normal) for g in self._grippers]

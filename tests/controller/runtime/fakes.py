@@ -26,6 +26,7 @@ class Script:
     imu_spike: tuple[float, float, float] | None = None  # (t_start, t_end, m/s^2)
     reads_fail_from_s: float | None = None
     fatal_fault_at_s: float | None = None
+    preload: dict[str, np.ndarray] = field(default_factory=dict)  # limb -> (3,) joint offset of its unloaded posture
 
 
 class FakeBackend:
@@ -34,6 +35,7 @@ class FakeBackend:
     def __init__(self, joints: np.ndarray, period_s: float, script: Script | None = None,
                  gripper_s: float = 0.05, holding: bool = True) -> None:
         self.joints = np.array(joints, dtype=float)
+        self.start_joints = self.joints.copy()
         self.vel = np.zeros(N)
         self.period_s = period_s
         self.t = 0.0
@@ -43,6 +45,10 @@ class FakeBackend:
         self._gripper_done_at = [0.0] * 4
         self.commands: list[Command] = []
         self._misses = dict(self.script.grasp_misses)
+
+    def unloaded_rad(self, limb: str) -> np.ndarray:
+        i = LIMBS.index(limb)
+        return self.start_joints[3 * i:3 * i + 3] + self.script.preload[limb]
 
     def open(self, control_period_s: float) -> RobotState:
         return self.read()
@@ -73,8 +79,17 @@ class FakeBackend:
         assert command.joint_pos_rad.shape == (N,)
         self.commands.append(command)
         if command.torque_on:
-            self.vel = (command.joint_pos_rad - self.joints) / self.period_s
-            self.joints = command.joint_pos_rad.copy()
+            new = command.joint_pos_rad.copy()
+            for limb, offset in self.script.preload.items():
+                i = LIMBS.index(limb)
+                if self.grippers[i] is GripperState.HOLDING:
+                    # servo and hold spring of equal stiffness: the limb settles halfway between the
+                    # command and the posture at which its hold carries nothing
+                    sl = slice(3 * i, 3 * i + 3)
+                    unloaded = self.unloaded_rad(limb)
+                    new[sl] = 0.5 * (new[sl] + unloaded)
+            self.vel = (new - self.joints) / self.period_s
+            self.joints = new
         for i, g in enumerate(command.grippers):
             limb = LIMBS[i]
             if g is GripperCommand.OPEN and limb not in self.script.release_stuck and \

@@ -216,3 +216,32 @@ def test_a_robot_not_yet_holding_reaches_the_stance_then_closes_its_grippers(mod
     assert ctrl.phase is Phase.DONE
     first_close = next(k for k, c in enumerate(backend.commands) if GripperCommand.CLOSE in c.grippers)
     np.testing.assert_allclose(backend.commands[first_close].joint_pos_rad, params.init_joints_rad, atol=0.011)
+
+
+def test_release_unloads_the_swing_limb_before_its_gripper_opens(model):
+    """A preloaded hold let go all at once jolts the robot: the limb is relaxed first (its servo stops
+    pushing), and only after unload_s is the gripper told to open."""
+    offset = np.array([0.0, 0.004, -0.004])  # a few mrad: a hold loaded to ~0.1 N
+    ctrl, backend, worker, params = make(model, Script(preload={"lh": offset}), steps=1)
+    record = []
+    run(ctrl, backend, worker, on_cycle=lambda k, s, c: record.append((s.t_s, ctrl.phase, c)))
+    release_t = next(t for t, ph, _ in record if ph is Phase.RELEASE)
+    open_t = next(t for t, _, c in record if c.grippers[1] is GripperCommand.OPEN)
+    assert open_t - release_t == pytest.approx(params.timeouts.unload_s, abs=2 * DT)
+    unloaded = backend.unloaded_rad("lh")
+    before = next(c for t, _, c in record if t >= release_t).joint_pos_rad[3:6]
+    at_open = next(c for t, _, c in record if t >= open_t).joint_pos_rad[3:6]
+    assert np.abs(at_open - unloaded).max() < 0.25 * np.abs(before - unloaded).max()
+
+
+def test_the_swing_starts_from_the_relaxed_posture_without_a_jump(model):
+    offset = np.array([0.0, 0.004, -0.004])  # a few mrad: a hold loaded to ~0.1 N
+    ctrl, backend, worker, params = make(model, Script(preload={"lh": offset}), steps=1)
+    phases = []
+    run(ctrl, backend, worker, on_cycle=lambda k, s, c: phases.append(ctrl.phase))
+    cmds = np.array([c.joint_pos_rad for c in backend.commands])
+    k = phases.index(Phase.SWING)
+    steps_around = np.abs(np.diff(cmds[k - 5:k + 5, 3:6], axis=0)).max()
+    typical_swing_step = np.abs(np.diff(cmds[k:k + 40, 3:6], axis=0)).max()
+    assert steps_around <= typical_swing_step + 1e-4
+    assert ctrl.phase is Phase.DONE

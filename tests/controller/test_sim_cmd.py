@@ -1,0 +1,62 @@
+"""`astroclimb sim`, end to end: the controller walks HubRobo one gait cycle on the simulated asteroid."""
+
+import argparse
+import json
+import subprocess
+import sys
+
+import pytest
+
+from controller.cli.sim_cmd import simulate
+from controller.config import load_config
+
+KEYS = ("planner", "terrain_seed", "sim_time_s", "steps_completed", "distance_m", "speed_m_s", "detachments",
+        "max_contact_force_n", "min_gia_margin", "monitor_events", "loop")
+
+
+def sim_args(**over):
+    a = dict(planner="ramp", terrain_seed=None, sigma=None, hurst=None, cycles=1, rate=None, realtime=False,
+             quiet=True, json=True, config=None, rerun="off")
+    a.update(over)
+    return argparse.Namespace(**a)
+
+
+@pytest.fixture(scope="module")
+def ramp_cycle():
+    return simulate(load_config(), sim_args())
+
+
+def test_ramp_walks_one_cycle_without_losing_a_gripper(ramp_cycle):
+    s = ramp_cycle
+    assert s["steps_completed"] == 4 and s["final_phase"] == "done"
+    assert s["detachments"] == []
+    assert s["max_contact_force_n"] < 0.9
+    assert s["min_gia_margin"] > 0.0
+    assert s["distance_m"] == pytest.approx(0.08, abs=0.005)  # one stride per cycle
+
+
+def test_the_walk_keeps_the_papers_pace(ramp_cycle):
+    assert ramp_cycle["speed_m_s"] >= 0.0057 * 0.98  # 8 cm per 14 s cycle
+
+
+def test_the_summary_has_the_documented_keys(ramp_cycle):
+    for key in KEYS:
+        assert key in ramp_cycle
+    for key in ("rate_hz", "overruns", "compute_p50_s", "compute_p99_s", "compute_max_s"):
+        assert key in ramp_cycle["loop"]
+    json.dumps(ramp_cycle)  # plain data throughout
+
+
+def test_the_same_seed_replays_bit_for_bit(ramp_cycle):
+    """Lockstep physics and plans waited for in virtual time: a run does not depend on machine load."""
+    again = simulate(load_config(), sim_args())
+    assert again["transitions"] == ramp_cycle["transitions"]
+    assert again["max_contact_force_n"] == ramp_cycle["max_contact_force_n"]
+    assert again["min_gia_margin"] == ramp_cycle["min_gia_margin"]
+
+
+def test_bad_flags_are_one_clear_error_line():
+    proc = subprocess.run([sys.executable, "-m", "controller.cli", "sim", "--hurst", "1.5"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["astroclimb: error: --hurst: expected a number in (0, 1), got 1.5"]
