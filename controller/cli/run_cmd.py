@@ -1,0 +1,95 @@
+"""`astroclimb run`: the controller walking the real robot, on the hardware wired in the config's [hardware].
+
+The same runtime as `astroclimb sim`, paced to wall-clock against the `HardwareBackend`. A robot has
+no world frame of its own: the walk's world frame is the base's pose at start-up (level, the feet's
+mean height at z = 0), and unless a terrain map is given the planner assumes level ground there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="walk the real robot (the config's [hardware]) with the same controller as sim")
+    add_config_arg(p)
+    add_json_arg(p)
+    p.add_argument("--planner", choices=("ramp", "baseline"), default="ramp")
+    p.add_argument("--cycles", type=int, default=1, help="gait cycles to walk (4 steps each; default 1)")
+    p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the config's)")
+    p.add_argument("--terrain", type=Path, default=None,
+                   help="height map (.npy written by HeightMap.save) in the start-up frame; default: level ground")
+    p.add_argument("--torque-off-on-exit", action="store_true",
+                   help="after a controlled stop, turn torque off (the grippers stay closed)")
+    p.add_argument("--no-rt", action="store_true", help="do not ask the OS for real-time scheduling")
+    from controller.cli.telemetry_args import add_rerun_args
+
+    add_rerun_args(p)
+    p.set_defaults(func=run)
+
+
+def start_frame_stance(model: Any, joints_rad: np.ndarray):
+    """The start-up stance in its own frame: base level above the origin, feet's mean height at z = 0."""
+    from controller.planning.ramp import stance_from_joints
+
+    feet = model.feet_in_base(joints_rad)
+    base = np.array([0.0, 0.0, -float(feet[:, 2].mean())])
+    return stance_from_joints(model, joints_rad, base, np.array([0.0, 0.0, 0.0, 1.0]))
+
+
+def run(args: argparse.Namespace) -> int:
+    from controller.cli.sim_cmd import check_sim_args
+    from controller.cli.walk import planner_factory, run_walk, walk_summary
+    from controller.errors import ConfigError
+    from controller.robot.model import RobotModel
+    from controller.terrain import HeightMap
+    from drivers.hardware import HardwareBackend
+    from drivers.setup import parse_hardware
+
+    cfg = config_of(args)
+    check_sim_args(argparse.Namespace(cycles=args.cycles, sigma=None, hurst=None, rate=args.rate))
+    setup = parse_hardware(cfg.hardware, cfg.source)  # one clear error line for a bad [hardware]
+    rate = args.rate or cfg.loop.rate_hz
+    model = RobotModel(cfg.urdf_path)
+    terrain = HeightMap.load(args.terrain) if args.terrain else None
+    backend = HardwareBackend(setup)
+    state = backend.open(1.0 / rate)  # checks every device; raises naming the first one that fails
+    try:
+        if not state.valid:
+            raise ConfigError(f"{cfg.source}: hardware: the first reading failed: "
+                              + "; ".join(f"{f.device}: {f.message}" for f in state.faults))
+        initial = start_frame_stance(model, np.asarray(state.joint_pos_rad))
+        if terrain is None:
+            ground = float(initial.feet_world_m[:, 2].mean())
+            terrain = HeightMap.flat(4.0, 0.01, height_m=ground)
+        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate),
+                          steps=4 * args.cycles, rate_hz=rate, paced=True, realtime_os=not args.no_rt,
+                          progress=not args.json, torque_off_when_stopped=args.torque_off_on_exit)
+    finally:
+        backend.close()
+    summary = walk_summary(result, args.planner)
+    summary["devices"] = {name: dataclasses.asdict(h) for name, h in backend.health().items()}
+    for w in result.warnings:
+        print(f"astroclimb: warning: {w}", file=sys.stderr)
+
+    def human(r: dict[str, Any]) -> str:
+        lines = [f"planner {r['planner']} on {cfg.source}: {r['steps_completed']} steps, ended in {r['final_phase']}"
+                 + (f" ({r['hold_reason']})" if r["hold_reason"] else "")]
+        lp = r["loop"]
+        lines.append(f"  loop {lp['rate_hz']:.0f} Hz, {lp['cycles']} cycles, {lp['overruns']} overruns, "
+                     f"compute p99 {lp['compute_p99_s'] * 1e6:.0f} us, lateness p99 {lp['lateness_p99_s'] * 1e6:.0f} us")
+        for name, h in r["devices"].items():
+            if h["errors"] or h["missed_cycles"]:
+                lines.append(f"  {name}: {h['errors']} errors, {h['missed_cycles']} missed cycles, last: {h['last_error']}")
+        return "\n".join(lines)
+
+    emit(summary, args.json, human)
+    return 0
