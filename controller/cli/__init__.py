@@ -21,6 +21,7 @@ COMMANDS: tuple[str, ...] = (
     "controller.cli.scan_cmd",
     "controller.cli.sim_cmd",
     "controller.cli.run_cmd",
+    "controller.cli.compare_cmd",
 )
 
 

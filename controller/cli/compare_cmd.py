@@ -1,0 +1,222 @@
+"""`astroclimb compare`: the paper's experiment — baseline and RAMP walk the same world(s), and a report.
+
+Every terrain (each ``--seeds`` x ``--hurst`` combination) is walked by both planners. Each walk runs in
+its own process (multiprocessing 'spawn'; ``--jobs`` at a time), so pybullet clients never mix and two
+cores walk two worlds at once. A child keeps its run's ground-truth time series (per control period:
+max hold force, GIA margin) in ``OUT/series/`` once its walk ends, so nothing extra runs on the loop.
+The report itself is :mod:`controller.report`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+from controller.errors import ConfigError
+
+DEFAULT_OUT = Path("compare-report")
+PLANNERS: tuple[str, ...] = ("baseline", "ramp")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("compare", help="baseline vs RAMP on the same terrain(s): a report folder with a "
+                                       "side-by-side table and the paper's figures")
+    add_config_arg(p)
+    add_json_arg(p)
+    p.add_argument("--seeds", "--terrain-seed", dest="seeds", default=None, metavar="A,B,...",
+                   help="fractal terrain seed(s), comma-separated (default: the config's)")
+    p.add_argument("--sigma", type=float, default=None, help="terrain elevation std, m (default: the config's, 0.03)")
+    p.add_argument("--hurst", default=None, metavar="H1,H2,...",
+                   help="terrain roughness, Hurst exponent(s) in (0, 1), comma-separated; lower is rougher "
+                        "(default: the config's). Every seed x Hurst pair is one terrain")
+    p.add_argument("--cycles", type=int, default=1, help="gait cycles per walk (4 steps each; default 1)")
+    p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the config's)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"report folder (default {DEFAULT_OUT}/)")
+    p.add_argument("--rrd", action="store_true",
+                   help="also save the first terrain's two Rerun recordings (OUT/<planner>.rrd)")
+    p.add_argument("--jobs", type=int, default=2, help="walks run at once, one process each (default 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+def parse_seeds(text: str | None) -> list[int | None]:
+    """``--seeds 1,2,3`` -> [1, 2, 3] (duplicates dropped); None -> [None] (the config's seed)."""
+    if text is None:
+        return [None]
+    out: list[int | None] = []
+    for part in text.split(","):
+        try:
+            value = int(part.strip())
+        except ValueError:
+            raise ConfigError(f"--seeds: expected comma-separated whole numbers >= 0, got {text!r}") from None
+        if value < 0:
+            raise ConfigError(f"--seeds: expected comma-separated whole numbers >= 0, got {text!r}")
+        if value not in out:
+            out.append(value)
+    return out
+
+
+def parse_hurst(text: str | None) -> list[float | None]:
+    """``--hurst 0.8,0.5`` -> [0.8, 0.5] (duplicates dropped); None -> [None] (the config's value)."""
+    if text is None:
+        return [None]
+    out: list[float | None] = []
+    for part in text.split(","):
+        try:
+            value = float(part.strip())
+        except ValueError:
+            raise ConfigError(f"--hurst: expected comma-separated numbers in (0, 1), got {text!r}") from None
+        if not 0.0 < value < 1.0:
+            raise ConfigError(f"--hurst: expected comma-separated numbers in (0, 1), got {text!r}")
+        if value not in out:
+            out.append(value)
+    return out
+
+
+@dataclass(frozen=True)
+class WalkJob:
+    """One walk a child process runs: the `sim` flags it stands for, and where its outputs go."""
+
+    index: int
+    config: str
+    planner: str
+    seed: int | None
+    sigma_m: float | None
+    hurst: float | None
+    cycles: int
+    rate_hz: float | None
+    series_path: str
+    rrd_path: str | None = None
+
+    def sim_argv(self) -> list[str]:
+        """The equivalent `astroclimb sim` flags."""
+        argv = ["--config", self.config, "--planner", self.planner, "--cycles", str(self.cycles), "--quiet"]
+        for flag, value in (("--terrain-seed", self.seed), ("--sigma", self.sigma_m), ("--hurst", self.hurst),
+                            ("--rate", self.rate_hz)):
+            if value is not None:
+                argv += [flag, str(value)]
+        if self.rrd_path is not None:
+            argv += ["--rerun", "save", "--rerun-path", self.rrd_path]
+        return argv
+
+
+def run_job(job: WalkJob) -> dict[str, Any]:
+    """A child's work: one `sim` walk; saves the time series, returns the summary (+ the walk's wall time)."""
+    # the parent's stdout is for its one JSON object: whatever a child (or pybullet's C code) prints goes
+    # to stderr
+    sys.stdout.flush()
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
+    from controller.cli.sim_cmd import add_sim_args, simulate
+    from controller.report import RunSeries
+
+    parser = argparse.ArgumentParser(prog="astroclimb sim")
+    add_sim_args(parser)
+    args = parser.parse_args(job.sim_argv())
+    kept: list[RunSeries] = []
+    t0 = time.perf_counter()
+    summary = simulate(config_of(args), args,
+                       on_truth=lambda truth: kept.append(RunSeries.from_truth_arrays(truth.arrays())))
+    kept[0].save(Path(job.series_path))
+    summary["series_file"] = str(Path(job.series_path).relative_to(Path(job.series_path).parent.parent))
+    summary["wall_s"] = time.perf_counter() - t0
+    summary["recording"] = job.rrd_path
+    return summary
+
+
+def plan_jobs(args: argparse.Namespace, out: Path) -> list[WalkJob]:
+    """Both planners on every seed x Hurst terrain, terrain by terrain (baseline first)."""
+    seeds, hursts = parse_seeds(args.seeds), parse_hurst(args.hurst)
+    jobs: list[WalkJob] = []
+    first = True
+    for hurst in hursts:
+        for seed in seeds:
+            for planner in PLANNERS:
+                name = f"{planner}-s{'cfg' if seed is None else seed}-h{'cfg' if hurst is None else f'{hurst:.2f}'}"
+                jobs.append(WalkJob(index=len(jobs), config=str(args.config), planner=planner, seed=seed,
+                                    sigma_m=args.sigma, hurst=hurst, cycles=args.cycles, rate_hz=args.rate,
+                                    series_path=str(out / "series" / f"{name}.npz"),
+                                    rrd_path=str(out / f"{planner}.rrd") if args.rrd and first else None))
+            first = False
+    return jobs
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Every flag checked before a process starts: one clear line naming the flag."""
+    from controller.cli.sim_cmd import check_sim_args
+
+    parse_seeds(args.seeds)
+    for h in parse_hurst(args.hurst):
+        check_sim_args(argparse.Namespace(cycles=args.cycles, sigma=args.sigma, hurst=h, rate=args.rate))
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs: expected a whole number >= 1, got {args.jobs}")
+    if args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out: {args.out} exists and is not a folder")
+
+
+def compare(args: argparse.Namespace, argv_text: str = "astroclimb compare") -> dict[str, Any]:
+    """Run every walk, write the report folder; returns the summary.json object."""
+    from controller.report import RunResult, RunSeries, write_report
+
+    check_args(args)
+    cfg = config_of(args)
+    out: Path = args.out
+    (out / "series").mkdir(parents=True, exist_ok=True)
+    jobs = plan_jobs(args, out)
+    progress = not args.quiet
+    if progress:
+        print(f"compare: {len(jobs)} walks ({len(jobs) // 2} terrain(s) x 2 planners, {args.cycles} cycle(s) "
+              f"each), {min(args.jobs, len(jobs))} at a time", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    results: dict[int, dict[str, Any]] = {}
+    ctx = multiprocessing.get_context("spawn")
+    # maxtasksperchild=1: every walk gets a fresh process (its own pybullet client and planner threads)
+    with ctx.Pool(processes=min(args.jobs, len(jobs)), maxtasksperchild=1) as pool:
+        for job, summary in zip(jobs, pool.imap(run_job, jobs)):
+            results[job.index] = summary
+            if progress:
+                print(f"  {summary['planner']:8s} seed {summary['terrain_seed']} Hurst {summary['hurst']:.2f}: "
+                      f"{summary['steps_completed']}/{summary['steps_requested']} steps, "
+                      f"{len(summary['detachments'])} detachments, peak {summary['max_contact_force_n']:.3f} N, "
+                      f"min GIA margin {summary['min_gia_margin']:.3f} m/s^2 ({summary['wall_s']:.0f} s wall)",
+                      file=sys.stderr, flush=True)
+    wall_s = time.perf_counter() - t0
+    runs = [RunResult(results[j.index], RunSeries.load(Path(j.series_path))) for j in jobs]
+    meta = {"command": argv_text, "config": str(args.config), "cycles": args.cycles,
+            "seeds": [s for s in parse_seeds(args.seeds)], "hurst": [h for h in parse_hurst(args.hurst)],
+            "sigma_m": args.sigma if args.sigma is not None else cfg.sim.terrain.sigma_m,
+            "holding_force_n": cfg.sim.holding_force_n, "jobs": args.jobs, "wall_s": wall_s,
+            "recordings": [j.rrd_path for j in jobs if j.rrd_path is not None]}
+    files = write_report(out, runs, meta)
+    document = json.loads(files.summary_json.read_text())  # exactly what summary.json holds, plus where it is
+    document.update({"out": str(out), "summary_json": str(files.summary_json), "report_md": str(files.report_md),
+                     "figures": [str(f) for f in files.figures]})
+    return document
+
+
+def human(d: dict[str, Any]) -> str:
+    lines = [f"compare: {len(d['runs'])} walks in {d['wall_s']:.0f} s wall; report in {d['out']}/"]
+    for planner, a in d["aggregates"].items():
+        lines.append(f"  {planner:8s} runs {a['runs']}, with a detachment {a['runs_with_detachment']} "
+                     f"({a['detachment_rate'] * 100:.0f} %), detachments {a['total_detachments']}, "
+                     f"steps {a['steps_completed']}/{a['steps_requested']}, peak force {a['max_contact_force_n']:.3f} N, "
+                     f"min GIA margin {a['min_gia_margin']:.3f} m/s^2")
+    lines.append(f"  {d['report_md']}")
+    lines += [f"  {f}" for f in d["figures"]]
+    lines += [f"  {r}" for r in d["recordings"]]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    argv_text = "astroclimb " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["compare"] \
+        else "astroclimb compare"
+    emit(compare(args, argv_text), args.json, human)
+    return 0

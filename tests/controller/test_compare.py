@@ -1,0 +1,152 @@
+"""`astroclimb compare` and controller.report: the folder a real (short) run writes, the aggregates on
+hand-made summaries, and one clear line for a bad flag."""
+
+import json
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from controller.cli import main
+from controller.cli.compare_cmd import parse_hurst, parse_seeds
+from controller.errors import ConfigError
+from controller.report import (ReportError, RunResult, RunSeries, aggregate_runs, findings, first_failing_hurst,
+                               render_markdown, write_report)
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def png_size(path):
+    """(width, height) of a PNG file; fails the test if it is not one."""
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC, f"{path} is not a PNG"
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def fake_summary(planner, seed, hurst, detach_times=(), peak=0.5, margin=0.3, steps=4):
+    return {"planner": planner, "terrain_seed": seed, "sigma_m": 0.03, "hurst": hurst,
+            "steps_completed": steps, "steps_requested": 4, "final_phase": "done" if steps == 4 else "hold",
+            "hold_reason": "" if steps == 4 else "gripper lost", "distance_m": 0.01 * steps,
+            "detachments": [{"time_s": t, "limb": "lf", "force_n": 0.91} for t in detach_times],
+            "max_contact_force_n": peak, "min_gia_margin": margin}
+
+
+def fake_runs():
+    """Baseline fails on the rough terrains only, RAMP never: two seeds at three Hurst values."""
+    out = []
+    for hurst in (0.8, 0.5, 0.3):
+        for seed in (1, 2):
+            fails = hurst <= 0.3 or (hurst == 0.5 and seed == 2)
+            out.append(fake_summary("baseline", seed, hurst, detach_times=(3.0, 5.5) if fails else (),
+                                    peak=0.95 if fails else 0.6, margin=-0.1 if fails else 0.3,
+                                    steps=2 if fails else 4))
+            out.append(fake_summary("ramp", seed, hurst, peak=0.4 + (0.8 - hurst) / 10, margin=0.35))
+    return out
+
+
+def test_aggregates_count_runs_with_a_detachment_per_planner_and_per_hurst():
+    agg = aggregate_runs(fake_runs())
+    assert list(agg) == ["baseline", "ramp"]
+    b, r = agg["baseline"], agg["ramp"]
+    assert (b["runs"], b["runs_with_detachment"], b["total_detachments"]) == (6, 3, 6)
+    assert b["detachment_rate"] == pytest.approx(0.5)
+    assert b["steps_completed"] == 3 * 4 + 3 * 2 and b["steps_requested"] == 24 and b["runs_completed"] == 3
+    assert b["max_contact_force_n"] == 0.95 and b["min_gia_margin"] == -0.1
+    assert list(b["per_hurst"]) == ["0.80", "0.50", "0.30"]  # smooth to rough
+    assert [b["per_hurst"][h]["detachment_rate"] for h in ("0.80", "0.50", "0.30")] == [0.0, 0.5, 1.0]
+    assert b["per_hurst"]["0.50"]["runs"] == 2 and b["per_hurst"]["0.30"]["total_detachments"] == 4
+    assert r["detachment_rate"] == 0.0 and r["total_detachments"] == 0
+    assert r["per_hurst"]["0.30"]["max_contact_force_n"] == pytest.approx(0.45)
+    assert first_failing_hurst(agg, "baseline") == 0.5 and first_failing_hurst(agg, "ramp") is None
+
+
+def test_findings_say_which_way_it_went():
+    text = findings(aggregate_runs(fake_runs()), 0.9)
+    assert "baseline detached in 3 of 6 run(s)" in text and "RAMP detached in 0 of 6" in text
+    assert "baseline first fails at Hurst 0.50" in text and "RAMP fails at none" in text
+    both_fine = [fake_summary("baseline", 1, 0.8, peak=0.52), fake_summary("ramp", 1, 0.8, peak=0.48)]
+    text = findings(aggregate_runs(both_fine), 0.9)
+    assert text.startswith("Neither planner detached")
+    assert "8 % lower" in text and "does not separate them" in text
+    standing = [dict(s, steps_requested=0, steps_completed=0) for s in both_fine]
+    assert "--cycles 0" in findings(aggregate_runs(standing), 0.9)
+
+
+def test_markdown_puts_the_planners_side_by_side_and_flags_forces_over_the_limit():
+    summaries = fake_runs()
+    md = render_markdown(summaries, aggregate_runs(summaries), [], {"holding_force_n": 0.9, "cycles": 1})
+    assert "| | baseline | RAMP |" in md
+    assert "| runs with a detachment | 3 (50 %) | 0 (0 %) |" in md
+    assert "| 2 | 30 | 0.50 | 2/4 / 4/4 | 2 / 0 | **0.950** / 0.430 |" in md
+    assert "| 0.30 | 2 | 100 % / 0 % | 4 / 0 | 0.950 / 0.450 |" in md
+
+
+def test_report_folder_from_hand_made_runs(tmp_path):
+    t = np.linspace(0.0, 10.0, 501)
+    runs = [RunResult(s, RunSeries(t, 0.5 + 0.1 * np.sin(t), 0.3 + 0.05 * np.cos(t))) for s in fake_runs()]
+    files = write_report(tmp_path, runs, {"holding_force_n": 0.9, "cycles": 1, "wall_s": 1.0})
+    names = sorted(f.name for f in files.figures)
+    assert names[:2] == ["overview.png", "roughness.png"] and len(names) == 2 + 6
+    for f in files.figures:
+        w, h = png_size(f)
+        assert w > 600 and h > 300
+    doc = json.loads(files.summary_json.read_text())
+    assert doc["aggregates"]["baseline"]["per_hurst"]["0.30"]["detachment_rate"] == 1.0
+    assert len(doc["runs"]) == 12 and doc["figures"][0] == "overview.png"
+    assert "![roughness](roughness.png)" in files.report_md.read_text()
+    with pytest.raises(ReportError):  # a series whose columns disagree cannot be drawn
+        RunSeries(t, t[:-1], t)
+
+
+def test_compare_runs_both_planners_and_writes_the_report(tmp_path):
+    """A real, short comparison (no steps: the stance only) through the command line, as a user runs it."""
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "-m", "controller.cli", "compare", "--cycles", "0", "--seeds", "1",
+                           "--hurst", "0.8,0.5", "--out", str(out), "--json", "--jobs", "2"],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    printed = json.loads(proc.stdout)  # stdout is one JSON object, whatever the children print
+    doc = json.loads((out / "summary.json").read_text())
+    assert printed["aggregates"] == doc["aggregates"] and printed["report_md"] == str(out / "report.md")
+    assert sorted(doc["aggregates"]) == ["baseline", "ramp"]
+    for agg in doc["aggregates"].values():
+        for key in ("runs", "detachment_rate", "total_detachments", "steps_completed", "max_contact_force_n",
+                    "min_gia_margin", "per_hurst"):
+            assert key in agg
+        assert agg["runs"] == 2 and sorted(agg["per_hurst"]) == ["0.50", "0.80"]
+    assert [(r["planner"], r["hurst"]) for r in doc["runs"]] == [
+        ("baseline", 0.8), ("ramp", 0.8), ("baseline", 0.5), ("ramp", 0.5)]
+    for r in doc["runs"]:
+        assert r["terrain_seed"] == 1 and r["steps_requested"] == 0 and "loop" in r
+        with np.load(out / r["series_file"]) as z:
+            assert len(z["t_s"]) == len(z["max_hold_force_n"]) == len(z["gia_margin_m_s2"]) > 10
+    md = (out / "report.md").read_text()
+    assert "| | baseline | RAMP |" in md and "## Per terrain (baseline / RAMP)" in md and "--cycles 0" in md
+    for name in ("overview.png", "roughness.png", "terrain-s1-h0.80-sig30mm.png", "terrain-s1-h0.50-sig30mm.png"):
+        png_size(out / name)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--seeds", "1,two"], "--seeds: expected comma-separated whole numbers"),
+    (["--seeds", "-1"], "--seeds: expected comma-separated whole numbers"),
+    (["--hurst", "0.8,1.5"], "--hurst: expected comma-separated numbers in (0, 1)"),
+    (["--hurst", "rough"], "--hurst: expected comma-separated numbers in (0, 1)"),
+    (["--jobs", "0"], "--jobs: expected a whole number >= 1"),
+    (["--cycles", "-1"], "--cycles: expected a whole number >= 0"),
+])
+def test_a_bad_flag_is_one_clear_line(tmp_path, capsys, flags, message):
+    out = tmp_path / "never"
+    assert main(["compare", "--out", str(out), *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("astroclimb: error: " + message), err
+    assert not out.exists()  # nothing ran
+
+
+def test_lists_parse_and_drop_duplicates():
+    assert parse_seeds("3, 1,3") == [3, 1] and parse_seeds(None) == [None]
+    assert parse_hurst("0.8,0.5,0.8") == [0.8, 0.5] and parse_hurst(None) == [None]
+    with pytest.raises(ConfigError, match="--hurst"):
+        parse_hurst("0")
