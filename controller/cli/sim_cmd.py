@@ -131,8 +131,9 @@ def human_summary(r: dict[str, Any]) -> str:
              f"  min GIA margin      {r['min_gia_margin']:.4g} m/s^2",
              f"  detachments         {len(r['detachments'])}"]
     lines += [f"    t = {d['time_s']:.3f} s  {d['limb']}  {d['force_n']:.3f} N" for d in r["detachments"][:8]]
-    lines.append(f"  monitor events      {len(r['monitor_events'])}"
-                 + (f"  (highest: {max(e['level'] for e in r['monitor_events'])})" if r['monitor_events'] else ""))
+    order = ("normal", "warn", "slow", "stop")
+    highest = max((e["level"] for e in r["monitor_events"]), key=order.index, default="")
+    lines.append(f"  monitor events      {len(r['monitor_events'])}" + (f"  (highest: {highest})" if highest else ""))
     lp = r["loop"]
     lines.append(f"  loop                {lp['rate_hz']:.0f} Hz, {lp['cycles']} cycles, {lp['overruns']} overruns, "
                  f"compute p50 {lp['compute_p50_s'] * 1e6:.0f} us / p99 {lp['compute_p99_s'] * 1e6:.0f} us / "

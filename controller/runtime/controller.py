@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import Command, GripperCommand, GripperState, RobotState
-from controller.errors import PlanningError
 from controller.planning.basemove import refit_base_move
 from controller.planning.step import StanceState, StepPlan, Trajectory
 from controller.robot.model import RobotModel
@@ -81,6 +80,8 @@ class Controller:
         self._measured: np.ndarray | None = None
         self._relaxed = np.zeros(n)  # RELEASE: where the swing limb was relaxed (held until the swing)
         self._swing_offset = np.zeros(n)  # SWING: relaxed - planned start, faded out over the swing
+        self._refit: StepPlan | None = None  # GRASP: the base move fitted to the measured feet
+        self._refit_asked = False
         self._grippers_out = [GripperCommand.KEEP] * len(params.limbs)
 
     # ------------------------------------------------------------------ the cycle
@@ -115,6 +116,7 @@ class Controller:
             init_reached=self._init_reached(state) if phase is Phase.INIT else False,
             plan_ready=self.next_plan is not None,
             trajectory_done=traj is not None and self.tau_s >= traj.duration_s - 1e-9,
+            base_move_ready=self._base_move_ready(state) if phase is Phase.GRASP else True,
             estop=self.stop.emergency.is_set(), fatal_fault=fatal, watchdog_tripped=tripped,
             stop_requested=self.stop.reason if self.stop.controlled.is_set() else "",
             monitor_stop=level >= Reaction.STOP)
@@ -197,17 +199,13 @@ class Controller:
         if new is Phase.RELEASE and self.next_plan is not None:
             self.plan, self.next_plan = self.next_plan, None
         if new is Phase.BASE_MOVE and self.plan is not None:
-            if self.model is not None:
-                try:
-                    feet = self.model.feet_in_base(state.joint_pos_rad)
-                    self.plan = refit_base_move(self.model, self.plan, feet,
-                                                margin_rad=self.p.limit_margin_rad)
-                except PlanningError as exc:
-                    self.machine.go(state.t_s, Phase.HOLD, f"base move after the grasp: {exc}")
-                    new = Phase.HOLD
+            if self._refit is not None:
+                self.plan = self._refit
+            self._refit = None
+            self._refit_asked = False
             # the next step starts where this one really ends: plan it now, from the fitted base move
             nxt = self.machine.step + 1
-            if new is Phase.BASE_MOVE and nxt < self.p.steps_total:
+            if nxt < self.p.steps_total:
                 self.worker.request(nxt, self.plan.end, self.p.order[nxt % len(self.p.order)])
         if new is Phase.SWING and self.plan is not None:
             # start the swing from where the limb really is, not with a jump to the plan's first sample
@@ -220,6 +218,31 @@ class Controller:
         if new in TERMINAL or new is Phase.WAIT:
             # freeze where the smoothed command is: Ruckig brings the joints to rest, jerk-limited
             self._target[:] = self.smoother.position_rad
+
+    def _base_move_ready(self, state: RobotState) -> bool:
+        """GRASP: once the foot holds, fit the base move to the feet as measured (in the worker, off the
+        deadline); the base move may start when that fit is back."""
+        if self.model is None or self.plan is None:
+            return True
+        if self._refit is not None:
+            return True
+        key = ("refit", self.machine.step)
+        if not self._refit_asked:
+            if state.grippers[self.machine.limb_index] is not GripperState.HOLDING:
+                return False
+            feet = self.model.feet_in_base(state.joint_pos_rad)  # FK: ~15 us, fine in the loop
+            plan, margin = self.plan, self.p.limit_margin_rad
+            self.worker.submit(key, lambda planner: refit_base_move(planner.model, plan, feet, margin_rad=margin))
+            self._refit_asked = True
+        outcome = self.worker.poll(key)
+        if outcome is None:
+            return False
+        self.worker.discard(key)
+        if outcome.plan is None:
+            self.machine.go(state.t_s, Phase.HOLD, f"base move after the grasp: {outcome.error}")
+            return False
+        self._refit = outcome.plan
+        return True
 
     def _add_swing_offset(self, duration_s: float) -> None:
         """Fade the start offset out over the swing (quintic: no velocity or acceleration steps)."""

@@ -65,6 +65,7 @@ class GaitInputs:
     init_reached: bool = False  # INIT: the stance is reached
     plan_ready: bool = False  # the next step's plan is available
     trajectory_done: bool = False  # SWING / BASE_MOVE: the phase's trajectory has been followed to its end
+    base_move_ready: bool = True  # GRASP: the base move fitted to the landed feet is available
     estop: bool = False
     fatal_fault: str = ""  # non-empty: a device can no longer be trusted
     watchdog_tripped: bool = False
@@ -195,7 +196,7 @@ class GaitStateMachine:
         if state is GripperState.HOLDING:
             if self._stopping:
                 self._hold(g.t_s, f"{self._stopping}; {self.limb} grasped")
-            else:
+            elif g.base_move_ready:
                 self.go(g.t_s, Phase.BASE_MOVE, f"gripper {self.limb} holding")
             return
         failed = state in (GripperState.EMPTY, GripperState.FAULT) or g.t_s - self.since_s > self.timeouts.grasp_s

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import ImuSample
+from controller.runtime.smoothing import all_finite
 
 
 class Reaction(enum.IntEnum):
@@ -82,7 +83,7 @@ class ReactionMonitor:
 
     def update(self, t_s: float, imu: ImuSample) -> Reaction:
         """Filter one sample and return the level in force now. Invalid or non-finite samples are ignored."""
-        if not imu.valid or not (np.all(np.isfinite(imu.linear_acc_m_s2)) and np.all(np.isfinite(imu.angular_vel_rad_s))):
+        if not imu.valid or not (all_finite(imu.linear_acc_m_s2) and all_finite(imu.angular_vel_rad_s)):
             return self.level
         a = self._a
         lin = np.asarray(imu.linear_acc_m_s2) - self._at_rest
@@ -98,8 +99,8 @@ class ReactionMonitor:
             self._gyro_prev[:] = self._gyro
             self._gyro += a * (gyro - self._gyro)
             self._ang_acc += a * ((self._gyro - self._gyro_prev) / self.period_s - self._ang_acc)
-        self.lin_acc_m_s2 = float(np.linalg.norm(self._lin))
-        self.ang_acc_rad_s2 = float(np.linalg.norm(self._ang_acc))
+        self.lin_acc_m_s2 = math.sqrt(float(self._lin @ self._lin))
+        self.ang_acc_rad_s2 = math.sqrt(float(self._ang_acc @ self._ang_acc))
         lim = self.limits
         raw = max(_grade(self.lin_acc_m_s2, lim.lin_warn_m_s2, lim.lin_slow_m_s2, lim.lin_stop_m_s2),
                   _grade(self.ang_acc_rad_s2, lim.ang_warn_rad_s2, lim.ang_slow_rad_s2, lim.ang_stop_rad_s2))

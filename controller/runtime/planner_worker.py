@@ -12,7 +12,7 @@ import queue
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Hashable
 
 from controller.errors import AstroclimbError
 from controller.planning.step import StanceState, StepPlan, StepPlanner
@@ -22,7 +22,7 @@ from controller.planning.step import StanceState, StepPlan, StepPlanner
 class PlanOutcome:
     """A finished request: the plan, or the error that prevented it."""
 
-    step: int
+    step: Hashable  # the request's key: a step number, or (kind, step) for other jobs
     plan: StepPlan | None
     error: str = ""
     wall_s: float = 0.0
@@ -34,8 +34,8 @@ class PlannerWorker:
     def __init__(self, make_planner: Callable[[], StepPlanner], *, deterministic: bool = False) -> None:
         self._make = make_planner
         self.deterministic = deterministic
-        self._requests: queue.Queue[tuple[int, StanceState, str] | None] = queue.Queue()
-        self._done: dict[int, PlanOutcome] = {}
+        self._requests: queue.Queue[tuple[Hashable, Callable[[StepPlanner], StepPlan]] | None] = queue.Queue()
+        self._done: dict[Hashable, PlanOutcome] = {}
         self._cond = threading.Condition()
         self._thread: threading.Thread | None = None
         self._startup_error = ""
@@ -57,16 +57,20 @@ class PlannerWorker:
 
     def request(self, step: int, start: StanceState, limb: str) -> None:
         """Ask for the plan of ``step`` (swinging ``limb`` from ``start``); returns at once."""
-        self._requests.put((step, start, limb))
+        self.submit(step, lambda planner: planner.plan(start, limb))
 
-    def poll(self, step: int) -> PlanOutcome | None:
+    def submit(self, key: Hashable, job: Callable[[StepPlanner], StepPlan]) -> None:
+        """Queue any planning job (it gets the worker's own planner); poll ``key`` for its outcome."""
+        self._requests.put((key, job))
+
+    def poll(self, step: Hashable) -> PlanOutcome | None:
         """The outcome for ``step`` if it is finished (waits for it only when deterministic)."""
         with self._cond:
             if self.deterministic:
                 self._cond.wait_for(lambda: step in self._done or self._thread is None)
             return self._done.get(step)
 
-    def discard(self, step: int) -> None:
+    def discard(self, step: Hashable) -> None:
         with self._cond:
             self._done.pop(step, None)
 
@@ -82,10 +86,10 @@ class PlannerWorker:
             item = self._requests.get()
             if item is None:
                 return
-            step, start, limb = item
+            step, job = item
             t0 = time.perf_counter()
             try:
-                outcome = PlanOutcome(step, planner.plan(start, limb), wall_s=time.perf_counter() - t0)
+                outcome = PlanOutcome(step, job(planner), wall_s=time.perf_counter() - t0)
             except AstroclimbError as exc:
                 outcome = PlanOutcome(step, None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
             except Exception as exc:  # noqa: BLE001 - a planner bug must hold the robot, not kill the thread
@@ -93,5 +97,6 @@ class PlannerWorker:
                                       time.perf_counter() - t0)
             with self._cond:
                 self._done[step] = outcome
-                self.planned_wall_s.append(outcome.wall_s)
+                if isinstance(step, int):
+                    self.planned_wall_s.append(outcome.wall_s)
                 self._cond.notify_all()

@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from controller.backend import RobotState
+from controller.runtime.smoothing import all_finite, clip_into
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,8 @@ class CommandGuard:
         self.rejected = 0  # commands replaced by a hold because they were not finite
         self.clamped = 0  # commands moved into the limits or the rate limit
         self._out = np.zeros(len(limits.lower_rad))
+        self._lo = np.zeros(len(limits.lower_rad))
+        self._hi = np.zeros(len(limits.lower_rad))
 
     def reset(self, measured_rad: np.ndarray) -> None:
         """Start from the measured position (clamped into the limits)."""
@@ -53,12 +56,14 @@ class CommandGuard:
             raise RuntimeError("CommandGuard.reset() must be called with the measured position first")
         wish = np.asarray(joints_rad, dtype=float)
         lim = self.limits
-        if wish.shape != self.last_rad.shape or not np.all(np.isfinite(wish)):
+        if wish.shape != self.last_rad.shape or not all_finite(wish):
             self.rejected += 1
             self._out[:] = self.last_rad
             return self._out
-        np.clip(wish, lim.lower_rad, lim.upper_rad, out=self._out)
-        np.clip(self._out, self.last_rad - lim.max_step_rad, self.last_rad + lim.max_step_rad, out=self._out)
+        clip_into(wish, lim.lower_rad, lim.upper_rad, self._out)
+        np.subtract(self.last_rad, lim.max_step_rad, out=self._lo)
+        np.add(self.last_rad, lim.max_step_rad, out=self._hi)
+        clip_into(self._out, self._lo, self._hi, self._out)
         if not np.array_equal(self._out, wish):
             self.clamped += 1
         self.last_rad[:] = self._out
@@ -75,7 +80,7 @@ class ReadWatchdog:
 
     def update(self, state: RobotState) -> bool:
         """True when the watchdog has tripped (too many consecutive failed reads)."""
-        if state.valid and np.all(np.isfinite(state.joint_pos_rad)):
+        if state.valid and all_finite(state.joint_pos_rad):
             self.missed = 0
             return False
         self.missed += 1

@@ -122,7 +122,8 @@ class FakePlanner:
     name = "fake"
 
     def __init__(self, dt_s: float, swing_s: float = 0.2, base_move_s: float = 0.2,
-                 poison: str = "") -> None:
+                 poison: str = "", model=None) -> None:
+        self.model = model  # the worker's own model, for jobs such as re-fitting a base move
         self.dt_s = dt_s
         self.swing_s = swing_s
         self.base_move_s = base_move_s

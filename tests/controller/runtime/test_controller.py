@@ -24,7 +24,7 @@ RATE_HZ = 200.0
 DT = 1.0 / RATE_HZ
 
 
-def make(model, script=None, steps=4, planner=None, deterministic=True, holding=True, stop=None):
+def make(model, script=None, steps=4, planner=None, deterministic=True, holding=True, stop=None, refit=False):
     cfg = load_config()
     params = controller_params(cfg, model, steps, rate_hz=RATE_HZ)
     backend = FakeBackend(params.init_joints_rad, DT, script, holding=holding)
@@ -32,7 +32,7 @@ def make(model, script=None, steps=4, planner=None, deterministic=True, holding=
     worker = PlannerWorker(lambda: planner, deterministic=deterministic)
     worker.start()
     initial = StanceState(np.zeros(3), np.array([0, 0, 0, 1.0]), params.init_joints_rad.copy(), np.zeros((4, 3)))
-    ctrl = Controller(params, worker, initial, stop)
+    ctrl = Controller(params, worker, initial, stop, model=model if refit else None)
     return ctrl, backend, worker, params
 
 
@@ -245,3 +245,24 @@ def test_the_swing_starts_from_the_relaxed_posture_without_a_jump(model):
     typical_swing_step = np.abs(np.diff(cmds[k:k + 40, 3:6], axis=0)).max()
     assert steps_around <= typical_swing_step + 1e-4
     assert ctrl.phase is Phase.DONE
+
+
+def test_the_base_move_is_refitted_to_the_landed_feet_off_the_loop(model):
+    """After the grasp the worker fits the base move to the feet as measured; the base move starts
+    from the measured posture, and the next step is planned from the fitted end."""
+    from controller.robot.model import RobotModel
+    planner = FakePlanner(DT, model=RobotModel())
+    ctrl, backend, worker, params = make(model, steps=2, planner=planner, refit=True)
+    starts = []
+
+    def on_cycle(k, state, cmd):
+        if ctrl.phase is Phase.BASE_MOVE and ctrl.tau_s <= DT + 1e-12:
+            starts.append((state.joint_pos_rad.copy(), ctrl.plan.base_move.joints_rad[0].copy()))
+
+    run(ctrl, backend, worker, on_cycle=on_cycle)
+    assert ctrl.phase is Phase.DONE
+    measured, fitted_start = starts[0]
+    np.testing.assert_allclose(fitted_start, measured, atol=1e-9)
+    # the fake plan's base move would shift every joint by 0.01 rad; the fit keeps the feet instead
+    np.testing.assert_allclose(planner.calls[1][1], ctrl.plan.start.joints_rad, atol=1e-12)
+    assert_every_command_safe(backend, params)
