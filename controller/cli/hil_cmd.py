@@ -1,0 +1,270 @@
+"""`astroclimb hil`: the real controller and drivers, over ptys and a virtual CAN bus, on the simulated asteroid.
+
+``astroclimb hil`` takes the flags of ``astroclimb sim`` (same seed: the same terrain and spawn) plus
+``--fault KIND:DEVICE@T_S[:DURATION_S]`` / ``--scenario FILE``, and a config with a ``[hardware]``
+table (default ``hubrobo_hardware.toml``; ``hubrobo_can.toml`` for MIT CAN joints). The HIL wiring
+is derived from it at start-up: every Dynamixel bus and the BNO055 get a pty whose path replaces their
+port, every CAN channel a python-can ``virtual`` channel; IDs, models, baud rates, return delays come
+from the config unchanged (timeouts get :data:`hil.rig.HIL_MARGIN_S` of slack for the world's step).
+
+The loop runs unpaced on sim time (the world steps one control period per cycle, through bytes), so a
+run is reproducible and comparable with ``sim`` of the same seed; ``--realtime`` paces it to the wall
+clock. ``astroclimb hil emulate`` starts the world and the devices alone and prints their ports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+from controller.config import CONFIG_DIR
+
+HIL_DEFAULT_CONFIG = CONFIG_DIR / "hubrobo_hardware.toml"
+SWITCH_INTERVAL_S = 2e-4  # CPython's GIL hand-over interval in HIL runs (default 5 ms): see hil_walk
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from controller.cli.sim_cmd import add_sim_args
+
+    p = sub.add_parser("hil", help="hardware-in-the-loop: controller + drivers over emulated devices on the sim")
+    add_sim_args(p)
+    p.set_defaults(config=HIL_DEFAULT_CONFIG, func=run)
+    add_fault_args(p)
+    hs = p.add_subparsers(dest="hil_command", metavar="{emulate}")
+    e = hs.add_parser("emulate", help="serve the emulated robot's devices (prints their ports) until stopped")
+    add_config_arg(e)
+    add_json_arg(e)
+    e.add_argument("--terrain-seed", type=int, default=None, help="fractal terrain seed (default: the config's)")
+    e.add_argument("--rate", type=float, default=None, help="control period the world steps per goal write, Hz")
+    e.add_argument("--duration", type=float, default=None, help="serve this long (s) and exit (default: until stopped)")
+    add_fault_args(e)
+    e.set_defaults(config=HIL_DEFAULT_CONFIG, func=run_emulate)
+
+
+def add_fault_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:DEVICE@T_S[:DURATION_S]",
+                   help="inject a fault (repeatable); kinds: drop delay crc overload overheat silent no_grasp stall")
+    p.add_argument("--scenario", type=Path, default=None, help="TOML file of [[fault]] tables")
+
+
+def faults_of(args: argparse.Namespace) -> list:
+    from hil.faults import load_scenario, parse_fault
+
+    out = [parse_fault(t) for t in args.fault]
+    if args.scenario is not None:
+        out += load_scenario(args.scenario)
+    return out
+
+
+class HilBackend:
+    """The HardwareBackend as the loop sees it in HIL: lockstep, because the rig steps the world by one
+    control period on every cycle's goal write (and the backend's clock is sim time). Also checks that
+    the emulators are alive, and keeps the bus figures past :meth:`close`."""
+
+    lockstep = True
+
+    def __init__(self, hardware: Any, rig: Any) -> None:
+        self.hardware, self.rig = hardware, rig
+        self.bus_stats: dict[str, dict[str, float]] = {}
+        self.health: dict[str, Any] = {}
+
+    def open(self, control_period_s: float):
+        return self.hardware.open(control_period_s)
+
+    def read(self):
+        self.rig.check_alive()
+        return self.hardware.read()
+
+    def write(self, command) -> None:
+        self.hardware.write(command)
+
+    def close(self) -> None:
+        if getattr(self.hardware, "_open", False):
+            self.bus_stats = self.hardware.bus_stats()
+            self.health = self.hardware.health()
+        self.hardware.close()
+
+
+class FaultLog:
+    """Device faults the controller saw, merged by (device, kind, fatal): first and last time, count."""
+
+    def __init__(self) -> None:
+        self.seen: "OrderedDict[tuple[str, str, bool], dict[str, Any]]" = OrderedDict()
+        self.invalid_reads = 0
+        self.imu_invalid = 0
+
+    def on_cycle(self, k: int, state: Any, command: Any) -> None:
+        if not state.valid:
+            self.invalid_reads += 1
+        if not state.imu.valid:
+            self.imu_invalid += 1
+        for f in state.faults:
+            key = (f.device, f.kind, f.fatal)
+            e = self.seen.get(key)
+            if e is None:
+                self.seen[key] = {"device": f.device, "kind": f.kind, "fatal": f.fatal, "first_t_s": state.t_s,
+                                  "last_t_s": state.t_s, "cycles": 1, "message": f.message}
+            else:
+                e["last_t_s"] = state.t_s
+                e["cycles"] += 1
+
+    def as_list(self) -> list[dict[str, Any]]:
+        return list(self.seen.values())
+
+
+def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None) -> dict[str, Any]:
+    """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``)."""
+    from controller.cli.sim_cmd import check_sim_args
+    from controller.cli.walk import planner_factory, run_walk, walk_summary
+    from controller.planning.ramp import stance_from_joints
+    from controller.robot.model import RobotModel
+    from drivers.hardware import HardwareBackend
+    from hil.rig import Rig
+
+    check_sim_args(args)
+    faults = faults_of(args)
+    rate = args.rate or cfg.loop.rate_hz
+    rig = Rig(cfg, rate_hz=rate, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
+              faults=faults)
+    log = FaultLog()
+    steps = 4 * args.cycles
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)  # the emulator thread must not wait 5 ms for the GIL
+    try:
+        rig.start()
+        spawn = rig.world.spawn
+        model = RobotModel(cfg.urdf_path)
+        initial = stance_from_joints(model, spawn.joint_pos_rad, spawn.base_pos_m, spawn.base_quat_xyzw)
+        backend = HilBackend(HardwareBackend(rig.backend_setup(), clock=lambda: rig.t_s), rig)
+        t_open = time.perf_counter()
+        backend.open(1.0 / rate)
+        open_wall_s = time.perf_counter() - t_open
+
+        def cycle(k: int, state: Any, command: Any) -> None:
+            log.on_cycle(k, state, command)
+            if on_cycle is not None:
+                on_cycle(k, state, command)
+
+        try:
+            result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, rig.sim.terrain, rate),
+                              steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=cycle,
+                              max_s=getattr(args, "max_s", None)
+                              or 60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0),
+                              progress=not args.quiet)
+        finally:
+            backend.close()
+        rig.check_alive()
+    finally:
+        sys.setswitchinterval(switch)
+        rig.close()
+    summary = walk_summary(result, args.planner)
+    truth = rig.sim.truth.summary()
+    seed = cfg.sim.terrain.seed if args.terrain_seed is None else args.terrain_seed
+    walking = summary["walking_time_s"]
+    loop = result.loop
+    stats = rig.stats()
+    summary.update({
+        "terrain_seed": seed,
+        "sigma_m": cfg.sim.terrain.sigma_m if args.sigma is None else args.sigma,
+        "hurst": cfg.sim.terrain.hurst if args.hurst is None else args.hurst,
+        "cycles_requested": args.cycles,
+        "steps_requested": steps,
+        "sim_time_s": truth.duration_s,
+        "distance_m": truth.distance_walked_m,
+        "speed_m_s": truth.distance_walked_m / walking if walking > 0 else 0.0,
+        "detachments": [{"time_s": d.t_s, "limb": d.limb, "force_n": d.magnitude_n} for d in rig.sim.truth.detachments],
+        "max_contact_force_n": truth.max_hold_force_n,
+        "max_body_contact_force_n": truth.max_body_contact_force_n,
+        "min_gia_margin": truth.min_gia_margin_m_s2,
+        "holding_force_n": cfg.sim.holding_force_n,
+    })
+    buses = backend.bus_stats
+    summary["hil"] = {
+        "config": str(cfg.source),
+        "joints": sorted({j.kind for j in rig.hw.joints}),
+        "time": "sim time, unpaced (one world step per cycle)" if not args.realtime else "sim time, paced to wall clock",
+        "open_wall_s": open_wall_s,
+        "bus_cycle": {"read_p50_s": loop.read_p50_s, "read_p99_s": loop.read_p99_s, "write_p50_s": loop.write_p50_s,
+                      "write_p99_s": loop.write_p99_s, "cycle_p50_s": loop.read_p50_s + loop.write_p50_s},
+        "buses": buses,
+        "retries": int(sum(b["retries"] for b in buses.values())),
+        "bus_errors": int(sum(b["crc_errors"] + b["expired_waits"] for b in buses.values())),
+        "invalid_reads": log.invalid_reads,
+        "imu_invalid_cycles": log.imu_invalid,
+        "device_faults_seen": log.as_list(),
+        "devices_with_errors": {name: {"errors": h.errors, "last_error": h.last_error, "fatal": h.fatal,
+                                       "hardware_error": h.hardware_error}
+                                for name, h in backend.health.items() if h.errors or h.fatal},
+        **stats,
+    }
+    return summary
+
+
+def human_summary(r: dict[str, Any]) -> str:
+    from controller.cli.sim_cmd import human_summary as sim_human
+
+    h = r["hil"]
+    lines = [sim_human(r), f"  hil                 {h['config']} ({', '.join(h['joints'])} joints), "
+                           f"{h['world_steps']} world steps"]
+    bc = h["bus_cycle"]
+    lines.append(f"  bus cycle           read p50 {bc['read_p50_s'] * 1e3:.2f} ms / p99 {bc['read_p99_s'] * 1e3:.2f} ms, "
+                 f"write p50 {bc['write_p50_s'] * 1e3:.2f} ms; retries {h['retries']}, errors {h['bus_errors']}")
+    lim = h["limits"]
+    lines.append(f"  goals received      {lim['goals_checked']}, outside the joint limits: {lim['goals_outside_limits']}")
+    for f in h["faults_injected"]:
+        lines.append(f"  fault injected      {f['fault']} -> {f['target']} (started {f['started_s']}, ended {f['ended_s']})")
+    for f in h["device_faults_seen"][:12]:
+        lines.append(f"  device fault        {f['device']}: {f['kind']}{' (fatal)' if f['fatal'] else ''} from "
+                     f"t = {f['first_t_s']:.3f} s, {f['cycles']} cycles: {f['message'][:80]}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = hil_walk(config_of(args), args)
+    emit(summary, args.json, human_summary)
+    return 0
+
+
+def run_emulate(args: argparse.Namespace, ready: threading.Event | None = None,
+                stop: threading.Event | None = None) -> int:
+    """Serve the emulated devices until SIGINT/SIGTERM (or ``--duration``); prints the ports first."""
+    import json
+
+    from hil.rig import Rig
+
+    cfg = config_of(args)
+    rate = args.rate or cfg.loop.rate_hz
+    rig = Rig(cfg, rate_hz=rate, terrain_seed=args.terrain_seed, faults=faults_of(args))
+    stop = stop or threading.Event()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    try:
+        rig.start()
+        ports = rig.ports()
+        if args.json:
+            print(json.dumps(ports), flush=True)
+        else:
+            for name, where in ports.items():
+                print(f"{name:<10} {where}", flush=True)
+            print("serving the emulated robot (Ctrl-C to stop); the world steps one period per goal sync write",
+                  file=sys.stderr, flush=True)
+        if ready is not None:
+            ready.set()
+        t_end = None if args.duration is None else time.monotonic() + args.duration
+        while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+            stop.wait(0.1)
+            rig.check_alive()
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        rig.close()
+    return 0

@@ -1,0 +1,565 @@
+"""The HIL rig: the pybullet world behind byte-level device emulators, and the HardwareBackend in front.
+
+What is wired, from a config's ``[hardware]`` table (:func:`drivers.setup.parse_hardware`):
+
+- every Dynamixel bus becomes an emulated X-series chain on its own pty, with wire timing (10 bits per
+  byte at the bus's baud rate, the servos' return delay); joint servos in position mode, grippers in
+  current-based position mode, IDs and models from the config;
+- every CAN channel becomes a python-can ``virtual`` channel (in-process) with emulated MIT actuators;
+- the BNO055 becomes an emulated UART device on a pty (115200 baud, wire-timed).
+
+Physics time. The world advances in lockstep with the controller's cycles, through bytes: when the
+driver's per-cycle Sync Write of goal positions reaches the joint bus (MIT joints: when the next
+cycle's Sync Read reaches the gripper bus, after every command frame of the cycle), the rig applies
+the goals as the world's joint setpoints (zero offsets and directions inverted), the gripper goals as
+gripper commands, steps the world one control period through :class:`sim.backend.SimBackend` (the
+same code path, IMU sampling and ground truth as ``astroclimb sim``) and writes the world's joint state,
+gripper state and IMU sample back into the devices' registers. The backend's clock is sim time
+(:attr:`Rig.t_s`), so a run is reproducible and comparable with ``sim`` of the same seed; the bytes
+still cost real wall time on the emulated wire.
+
+Where the emulated devices differ from sim's ideal servos (on purpose: that is the hardware):
+positions are quantized to 4096 ticks per turn; a Dynamixel carries no velocity feed-forward
+(the world's PD gets 0 as the velocity setpoint); a servo with torque off or an MIT actuator with kp = 0
+is limp (setpoint = where it is); an MIT reply answers the command it follows with the state before
+that command is applied (as the firmware does); grippers report through their servo (position, Moving,
+Moving Status, Present Current), so the driver's grasp logic decides HOLDING/EMPTY, ``settle_s`` after
+the world's gripper holds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from controller.backend import N_JOINTS, Command, GripperCommand, GripperState, RobotState
+from controller.config import Config
+from drivers.dynamixel import protocol as proto
+from drivers.dynamixel.models import (A_PER_CURRENT_UNIT, MODELS, RAD_PER_TICK, RAD_S_PER_UNIT, OperatingMode,
+                                      a_to_current)
+from drivers.dynamixel.protocol import Instruction, Packet
+from drivers.gripper import GripperLogic
+from drivers.mit_can import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, SET_ZERO
+from drivers.setup import LIMBS, GripperSetup, HardwareSetup, JointSetup, parse_hardware
+from hil.bno055_device import Bno055Device
+from hil.dynamixel_chain import DynamixelChain, EmulatedServo
+from hil.faults import ActiveFault, FaultSpec
+from hil.mit_can_bus import EmulatedMitActuator, MitCanBus
+from hil.pty import DeviceLoop, HilError, WireDevice
+
+GOAL_ADDRESS = 116
+HIL_MARGIN_S = 0.02  # the drivers' timeout slack in HIL: covers the world's physics step between cycles
+GRIP_FRACTION = 0.7  # a holding gripper stops this far along from open to closed (its spines caught)
+HW_ERRORS = {"overload": 0x20, "overheat": 0x04}
+MIT_ERROR_CODES = {"overheat": 1, "overload": 2}
+_RUN_IDS = iter(range(1, 1 << 30))
+
+
+class RigServo(EmulatedServo):
+    """An emulated servo whose present values the rig sets after each world step."""
+
+    def __init__(self, dev_id: int, model_name: str, *, position_ticks: int, return_delay_raw: int) -> None:
+        super().__init__(dev_id, MODELS[model_name], position_ticks=position_ticks,
+                         return_delay_raw=return_delay_raw, dynamics=None)
+        self.extra_delay_s = 0.0  # fault "delay"
+        self.joint = -1
+        self.gripper = -1
+        self.name = f"id {dev_id}"
+
+
+class RigChain(DynamixelChain):
+    """A chain that tells the rig about the packets that clock the world, and which servos answered."""
+
+    def __init__(self, servos: Sequence[RigServo], rig: "Rig", bus: str) -> None:
+        super().__init__(servos)
+        self.rig, self.bus = rig, bus
+        self.keep_log = False
+        self.replied: list[RigServo] = []
+
+    def _status(self, out: bytearray, servo: EmulatedServo, error: int, data: bytes = b"") -> None:
+        if not servo.silent:
+            self.replied.append(servo)  # type: ignore[arg-type]
+        super()._status(out, servo, error, data)
+
+    def _handle(self, pkt: Packet, out: bytearray) -> None:
+        inst = pkt.instruction
+        if inst in (Instruction.SYNC_READ, Instruction.FAST_SYNC_READ, Instruction.BULK_READ):
+            self.rig.on_read(self.bus)
+        super()._handle(pkt, out)
+        if inst == Instruction.SYNC_WRITE and len(pkt.params) >= 4 and \
+                struct.unpack_from("<H", pkt.params)[0] == GOAL_ADDRESS:
+            self.rig.on_goals(self.bus)
+
+
+class DxlLine(WireDevice):
+    """A Dynamixel bus on a pty: the chain's answers on the wire's schedule (return delays included)."""
+
+    def __init__(self, name: str, chain: RigChain, baud_bps: int, latency_s: float = 0.0) -> None:
+        super().__init__(name, baud_bps, latency_s)
+        self.chain = chain
+
+    def respond(self, data: bytes) -> tuple[bytes, float]:
+        chain = self.chain
+        chain.replied.clear()
+        reply = chain.process(data)
+        return reply, sum(s.return_delay_s + s.extra_delay_s for s in chain.replied)
+
+
+class RigActuator(EmulatedMitActuator):
+    """An emulated MIT actuator whose state the world sets; records every command for the limit check."""
+
+    def __init__(self, can_id: int, model: str, rig: "Rig", joint: int, position_rad: float) -> None:
+        super().__init__(can_id, model, position_rad=position_rad, dynamics=None)
+        self.rig, self.joint = rig, joint
+        self.fresh_command = False
+
+    def handle(self, data: bytes) -> bytes | None:
+        special = data in (ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, SET_ZERO)
+        out = super().handle(data)
+        if out is not None and not special and len(data) == 8 and self.motor_mode:
+            self.fresh_command = True
+            self.rig.check_mit_command(self)
+        return out
+
+
+@dataclass
+class GripperRig:
+    """One gripper: its servo, its tick geometry (the driver's own rules), and a no-grasp fault's state."""
+
+    limb: int
+    servo: RigServo
+    logic: GripperLogic
+    setup: GripperSetup
+    no_grasp: bool = False
+    fake_since_s: float | None = None
+
+
+@dataclass
+class LimitCheck:
+    """Every goal the emulated devices received, against the config's joint limits."""
+
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    goals: int = 0
+    outside: int = 0
+    first_outside: str = ""
+    min_rad: np.ndarray = field(default_factory=lambda: np.full(N_JOINTS, np.inf))
+    max_rad: np.ndarray = field(default_factory=lambda: np.full(N_JOINTS, -np.inf))
+
+    def check(self, joint: int, q_rad: float, t_s: float, names: Sequence[str]) -> None:
+        self.goals += 1
+        self.min_rad[joint] = min(self.min_rad[joint], q_rad)
+        self.max_rad[joint] = max(self.max_rad[joint], q_rad)
+        tol = RAD_PER_TICK  # a goal is quantized to ticks
+        if not (self.lower_rad[joint] - tol <= q_rad <= self.upper_rad[joint] + tol):
+            self.outside += 1
+            if not self.first_outside:
+                self.first_outside = (f"{names[joint]}: {q_rad:.4f} rad at t = {t_s:.3f} s (limits "
+                                      f"{self.lower_rad[joint]:g}..{self.upper_rad[joint]:g})")
+
+    def as_dict(self) -> dict[str, Any]:
+        seen = np.isfinite(self.min_rad)
+        return {"goals_checked": self.goals, "goals_outside_limits": self.outside,
+                "first_outside": self.first_outside,
+                "min_goal_rad": np.where(seen, self.min_rad, 0.0).tolist(),
+                "max_goal_rad": np.where(seen, self.max_rad, 0.0).tolist()}
+
+
+class Rig:
+    """The world, the emulated devices on ptys and a virtual CAN bus, and the fault schedule.
+
+    ``rig.start()`` serves the devices from a thread; :meth:`backend_setup` is the config's wiring with
+    the emulators' ports; :meth:`close` stops everything.
+    """
+
+    def __init__(self, cfg: Config, *, rate_hz: float, terrain_seed: int | None = None,
+                 sigma_m: float | None = None, hurst: float | None = None,
+                 faults: Sequence[FaultSpec] = (), record_truth: bool = True,
+                 latency_s: float = 0.0) -> None:
+        from controller.cli.sim_setup import build_sim
+
+        self.cfg = cfg
+        self.hw: HardwareSetup = parse_hardware(cfg.hardware, cfg.source)
+        self.period_s = 1.0 / rate_hz
+        self.sim = build_sim(cfg, terrain_seed=terrain_seed, sigma_m=sigma_m, hurst=hurst, record_truth=record_truth)
+        self.world = self.sim.world
+        self.backend = self.sim.backend
+        self.devices: list[WireDevice] = []
+        self.can_buses: dict[str, MitCanBus] = {}
+        self.can_channels: dict[str, str] = {}
+        self.lines: dict[str, DxlLine] = {}
+        self.imu: Bno055Device | None = None
+        self.loop: DeviceLoop | None = None
+        try:
+            self.backend.open(self.period_s)
+            self._build(latency_s)
+            self.faults = [ActiveFault(f, self._resolve(f)) for f in faults]
+        except BaseException:
+            self.close()
+            raise
+        self.steps = 0
+        self.step_wall_s: list[float] = []
+        self.pending_mit = False
+        self.error: BaseException | None = None
+
+    # ------------------------------------------------------------------ construction
+    def _build(self, latency_s: float) -> None:
+        hw, spawn = self.hw, self.world.spawn
+        q0 = np.asarray(spawn.joint_pos_rad, dtype=float)
+        self.joint_names = [j.name for j in hw.joints]
+        self.limits = LimitCheck(np.array([j.min_rad for j in hw.joints]), np.array([j.max_rad for j in hw.joints]))
+        self.joint_servo: list[RigServo | None] = [None] * N_JOINTS
+        self.joint_mit: list[RigActuator | None] = [None] * N_JOINTS
+        self.grippers: list[GripperRig] = []
+        self._clock_bus: str | None = None
+        for b in hw.buses:
+            servos: list[RigServo] = []
+            delay_raw = int(round(b.return_delay_s / 2e-6))
+            for k, j in enumerate(hw.joints):
+                if j.kind == "dynamixel" and j.bus == b.name:
+                    ticks = j.zero_ticks + j.direction * int(round(q0[k] / RAD_PER_TICK))
+                    s = RigServo(j.id, j.model, position_ticks=ticks, return_delay_raw=delay_raw)
+                    s.joint, s.name = k, f"{b.name} id {j.id} ({j.name})"
+                    s.table[64] = 1  # powered up holding the stance, as the world spawns
+                    self.joint_servo[k] = s
+                    servos.append(s)
+                    self._clock_bus = b.name  # the last joint bus the driver writes clocks the world
+            for limb, g in enumerate(hw.grippers):
+                if g.bus != b.name:
+                    continue
+                logic = GripperLogic(g)
+                s = RigServo(g.id, g.model, position_ticks=logic.open_ticks, return_delay_raw=delay_raw)
+                s.gripper, s.name = limb, f"{b.name} id {g.id} (gripper {g.limb})"
+                if s.model.has_current:
+                    s.table[11] = int(OperatingMode.CURRENT_BASED_POSITION)
+                    s.put("goal_current", logic.goal_current_raw)
+                s.table[64] = 1
+                gr = GripperRig(limb, s, logic, g)
+                self.grippers.append(gr)
+                servos.append(s)
+            chain = RigChain(servos, self, b.name)
+            line = DxlLine(f"dynamixel {b.name}", chain, b.baud_bps, latency_s)
+            self.lines[b.name] = line
+            self.devices.append(line)
+        self.grippers.sort(key=lambda g: g.limb)
+        run = next(_RUN_IDS)
+        for c in hw.can:
+            channel = f"hil-{c.name}-{id(self):x}-{run}"
+            acts = []
+            for k, j in enumerate(hw.joints):
+                if j.kind == "mit" and j.bus == c.name:
+                    a = RigActuator(j.id, j.model, self, k, j.direction * (q0[k] + j.zero_rad))
+                    self.joint_mit[k] = a
+                    acts.append(a)
+            mit = MitCanBus(channel, acts, interface="virtual", master_id=c.master_id)
+            mit.keep_log = False
+            self.can_buses[c.name] = mit
+            self.can_channels[c.name] = channel
+        if any(a is not None for a in self.joint_mit) and self._clock_bus is None:
+            if not hw.buses:
+                raise HilError(f"{hw.source}: hil needs a Dynamixel bus (the grippers') to clock the world "
+                               "when the joints are on CAN")
+        if hw.imu is not None:
+            self.imu = Bno055Device("imu", hw.imu.baud_bps, axes=hw.imu.axes, signs=hw.imu.signs)
+            self.devices.append(self.imu)
+        self._mit_clock_bus = hw.buses[0].name if self._clock_bus is None and hw.buses else None
+        self._push_state()
+        for gr in self.grippers:  # the world spawns grasped: each gripper closed on the rock
+            gr.servo.put("goal_position", gr.logic.closed_ticks if self.world.gripper_states[gr.limb]
+                         is GripperState.HOLDING else gr.logic.open_ticks)
+        self._push_state()
+
+    def _resolve(self, f: FaultSpec) -> str:
+        """Which emulated device a fault names; HilError when it names none or the wrong kind."""
+        obj = self._target(f)
+        if f.kind == "stall":
+            if not isinstance(obj, Bno055Device):
+                raise HilError(f"fault {f.text()}: stall applies to the imu")
+            return "imu (BNO055)"
+        if f.kind == "no_grasp":
+            if not isinstance(obj, GripperRig):
+                raise HilError(f"fault {f.text()}: no_grasp applies to a gripper (lf, lh, rh, rf)")
+            return obj.servo.name
+        if isinstance(obj, GripperRig):
+            return obj.servo.name
+        if isinstance(obj, RigServo):
+            return obj.name
+        if isinstance(obj, RigActuator):
+            if f.kind in ("delay", "crc"):
+                raise HilError(f"fault {f.text()}: {f.kind} applies to a Dynamixel servo, "
+                               f"{f.device} is an MIT actuator on CAN")
+            return f"CAN id {obj.can_id} ({self.joint_names[obj.joint]})"
+        raise HilError(f"fault {f.text()}: {f.kind} does not apply to the imu")
+
+    def _target(self, f: FaultSpec) -> Any:
+        d = f.device.lower()
+        if d == "imu":
+            if self.imu is None:
+                raise HilError(f"fault {f.text()}: this setup has no IMU")
+            return self.imu
+        limb = d.removeprefix("gripper_").removeprefix("gripper ").removesuffix("_gripper")
+        if limb in LIMBS:
+            for g in self.grippers:
+                if LIMBS[g.limb] == limb:
+                    return g
+            raise HilError(f"fault {f.text()}: this setup has no gripper {limb}")
+        if d in self.joint_names:
+            k = self.joint_names.index(d)
+            return self.joint_servo[k] or self.joint_mit[k]
+        num = d.removeprefix("id")
+        if num.isdigit():
+            for line in self.lines.values():
+                s = line.chain.servos.get(int(num))
+                if s is not None:
+                    return next((g for g in self.grippers if g.servo is s), s)
+        raise HilError(f"fault {f.text()}: no device {f.device!r} (joint names, servo IDs, lf/lh/rh/rf, imu)")
+
+    # ------------------------------------------------------------------ ports
+    def backend_setup(self, margin_s: float = HIL_MARGIN_S) -> HardwareSetup:
+        """The config's wiring with every port replaced by its emulator's (ptys, virtual CAN channels)."""
+        hw = self.hw
+        buses = tuple(dataclasses.replace(b, port=self.lines[b.name].path, margin_s=max(b.margin_s, margin_s))
+                      for b in hw.buses)
+        cans = tuple(dataclasses.replace(c, interface="virtual", channel=self.can_channels[c.name],
+                                         reply_wait_s=max(c.reply_wait_s, margin_s))
+                     for c in hw.can)
+        imu = dataclasses.replace(hw.imu, port=self.imu.path) if hw.imu is not None and self.imu else hw.imu
+        return dataclasses.replace(hw, source=f"{hw.source} (hil)", buses=buses, can=cans, imu=imu)
+
+    def ports(self) -> dict[str, Any]:
+        """Each emulated device's port: {"dynamixel": path (one bus) or {bus: path}, "imu": path, "can": ...}."""
+        out: dict[str, Any] = {}
+        if len(self.lines) == 1:
+            out["dynamixel"] = next(iter(self.lines.values())).path
+        elif self.lines:
+            out["dynamixel"] = {name: line.path for name, line in self.lines.items()}
+        if self.can_channels:
+            out["can"] = {name: f"virtual:{ch}" for name, ch in self.can_channels.items()}
+        if self.imu is not None:
+            out["imu"] = self.imu.path
+        return out
+
+    @property
+    def t_s(self) -> float:
+        """Sim time: the HardwareBackend's clock in HIL."""
+        return self.world.t_s
+
+    # ------------------------------------------------------------------ serving
+    def start(self) -> "Rig":
+        pollers = [mit.poll for mit in self.can_buses.values()]
+        self.loop = DeviceLoop(self.devices, pollers, poll_s=0.00025 if pollers else 0.005,
+                               on_error=self._crashed)
+        self.loop.start()
+        return self
+
+    def _crashed(self, exc: BaseException) -> None:
+        self.error = exc
+
+    def check_alive(self) -> None:
+        if self.error is not None:
+            raise HilError(f"hil: the device emulators stopped: {type(self.error).__name__}: {self.error}") \
+                from self.error
+
+    def close(self) -> None:
+        if self.loop is not None:
+            self.loop.stop()
+        for d in self.devices:
+            d.close()
+        for mit in self.can_buses.values():
+            try:
+                mit.bus.shutdown()
+            except Exception:  # noqa: BLE001 (python-can's own error types on shutdown)
+                pass
+        self.can_buses = {}
+        self.backend.close()
+
+    # ------------------------------------------------------------------ the cycle
+    def on_goals(self, bus: str) -> None:
+        """The joint bus got the cycle's goal positions: step the world (Dynamixel joints)."""
+        if bus == self._clock_bus:
+            self.step()
+
+    def on_read(self, bus: str) -> None:
+        """A read reached a bus: for MIT joints, the previous cycle's commands are all out: step."""
+        if bus != self._mit_clock_bus:
+            return
+        for mit in self.can_buses.values():
+            mit.poll(0.0)  # every frame the driver sent before this read is queued: take them all
+        if any(a is not None and a.fresh_command for a in self.joint_mit):
+            self.step()
+
+    def check_mit_command(self, a: RigActuator) -> None:
+        j = self.hw.joints[a.joint]
+        self.limits.check(a.joint, j.direction * a.command[0] - j.zero_rad, self.t_s, self.joint_names)
+
+    def step(self) -> None:
+        """Apply the devices' goals to the world, advance one control period, write the world back."""
+        t0 = time.perf_counter()
+        self._apply_faults()
+        world = self.world
+        q_now, qd_now, _ = world.joint_state()
+        q = q_now.copy()
+        qd = qd_now.copy()
+        any_torque = False
+        for k in range(N_JOINTS):
+            s, a, j = self.joint_servo[k], self.joint_mit[k], self.hw.joints[k]
+            if s is not None:
+                goal = s.get("goal_position")
+                self.limits.check(k, j.direction * (goal - j.zero_ticks) * RAD_PER_TICK, self.t_s, self.joint_names)
+                if s.torque_on:
+                    q[k] = j.direction * (goal - j.zero_ticks) * RAD_PER_TICK
+                    qd[k] = 0.0
+                    any_torque = True
+            elif a is not None:
+                a.fresh_command = False
+                p, v, kp, _, _ = a.command
+                if a.motor_mode and kp > 0.0 and not a.silent and not a.error:
+                    q[k] = j.direction * p - j.zero_rad
+                    qd[k] = j.direction * v
+                    any_torque = True
+        grippers = tuple(self._gripper_command(g) for g in self.grippers) if self.grippers \
+            else (GripperCommand.KEEP,) * len(LIMBS)
+        self.backend.write(Command(q, qd, grippers, torque_on=any_torque))
+        self.steps += 1
+        self._push_state()
+        self.step_wall_s.append(time.perf_counter() - t0)
+
+    def _gripper_command(self, g: GripperRig) -> GripperCommand:
+        s = g.servo
+        if not s.torque_on:
+            return GripperCommand.KEEP
+        goal = s.get("goal_position")
+        tol = g.logic.tol_ticks
+        if abs(goal - g.logic.closed_ticks) <= tol:
+            if g.no_grasp:
+                return GripperCommand.KEEP  # the fingers close, the spines never catch
+            return GripperCommand.CLOSE
+        if abs(goal - g.logic.open_ticks) <= tol:
+            return GripperCommand.OPEN
+        return GripperCommand.KEEP
+
+    def _push_state(self) -> None:
+        """The world's state into the devices' registers (what the next reads answer)."""
+        state: RobotState = self.backend.read()
+        t = state.t_s
+        for k in range(N_JOINTS):
+            j = self.hw.joints[k]
+            s, a = self.joint_servo[k], self.joint_mit[k]
+            qk, vk, tk = float(state.joint_pos_rad[k]), float(state.joint_vel_rad_s[k]), float(state.joint_effort_nm[k])
+            if s is not None:
+                ticks = j.zero_ticks + j.direction * int(round(qk / RAD_PER_TICK))
+                vel = j.direction * int(round(vk / RAD_S_PER_UNIT))
+                model = s.model
+                if model.has_current:
+                    raw = j.direction * tk / model.torque_per_a_nm / A_PER_CURRENT_UNIT
+                else:
+                    raw = j.direction * tk / model.stall_torque_nm / 1e-3
+                raw = int(max(-32768, min(32767, round(raw))))
+                moving = 1 if abs(vel) > s.table[24] else 0
+                in_pos = 0x01 if abs(s.get("goal_position") - ticks) <= 20 else 0x00
+                s.set_present(position_ticks=ticks, velocity_raw=vel, current_raw=raw, moving=moving,
+                              moving_status=in_pos | (0x02 if moving else 0))
+            elif a is not None:
+                a.set_state(position_rad=j.direction * (qk + j.zero_rad), velocity_rad_s=j.direction * vk,
+                            torque_nm=j.direction * tk)
+        for g in self.grippers:
+            self._gripper_present(g, state.grippers[g.limb], t)
+        if self.imu is not None:
+            R = self.world.base_rotation()
+            w, x, y, z = _quat_wxyz(R)
+            self.imu.set_sample(state.imu.linear_acc_m_s2, state.imu.angular_vel_rad_s, (w, x, y, z))
+
+    def _gripper_present(self, g: GripperRig, world_state: GripperState, t_s: float) -> None:
+        s, lg = g.servo, g.logic
+        o, c = lg.open_ticks, lg.closed_ticks
+        goal = s.get("goal_position")
+        closing = abs(goal - c) <= lg.tol_ticks
+        close_s = self.world.params.gripper_close_s
+        held_current = s.get("goal_current") if s.model.has_current else int(0.6 * 1000)
+        if g.no_grasp and closing and world_state is not GripperState.HOLDING:
+            if g.fake_since_s is None:
+                g.fake_since_s = t_s
+            frac = min((t_s - g.fake_since_s) / close_s, 1.0) if close_s > 0 else 1.0
+            if frac < 1.0:
+                s.set_present(position_ticks=int(round(o + frac * (c - o))), moving=1, moving_status=0x02,
+                              current_raw=held_current // 5, velocity_raw=10)
+            else:  # at its closed position: closed on nothing
+                s.set_present(position_ticks=c, moving=0, moving_status=0x01, current_raw=0, velocity_raw=0)
+            return
+        g.fake_since_s = None
+        if world_state is GripperState.OPEN:
+            s.set_present(position_ticks=o, moving=0, moving_status=0x01, current_raw=0, velocity_raw=0)
+        elif world_state is GripperState.HOLDING:
+            s.set_present(position_ticks=int(round(o + GRIP_FRACTION * (c - o))), moving=0, moving_status=0x00,
+                          current_raw=held_current, velocity_raw=0)
+        elif world_state is GripperState.EMPTY:
+            s.set_present(position_ticks=c, moving=0, moving_status=0x01, current_raw=0, velocity_raw=0)
+        else:  # CLOSING / OPENING: on its way
+            s.set_present(position_ticks=int(round(o + 0.5 * GRIP_FRACTION * (c - o))), moving=1,
+                          moving_status=0x02, current_raw=held_current // 5, velocity_raw=10)
+
+    # ------------------------------------------------------------------ faults
+    def _apply_faults(self) -> None:
+        t = self.t_s
+        for f in self.faults:
+            if f.started_s is None and t >= f.spec.at_s:
+                f.started_s = t
+                self._set_fault(f.spec, True)
+            elif f.started_s is not None and f.ended_s is None and t >= f.spec.until_s:
+                f.ended_s = t
+                self._set_fault(f.spec, False)
+
+    def _set_fault(self, spec: FaultSpec, on: bool) -> None:
+        obj = self._target(spec)
+        kind = spec.kind
+        if isinstance(obj, Bno055Device):
+            obj.stalled = on
+            return
+        if isinstance(obj, GripperRig):
+            if kind == "no_grasp":
+                obj.no_grasp = on
+                return
+            obj = obj.servo
+        if isinstance(obj, RigServo):
+            if kind in ("drop", "silent"):
+                obj.silent = on
+            elif kind == "crc":
+                obj.corrupt_crc = on
+            elif kind == "delay":
+                obj.extra_delay_s = spec.delay_s if on else 0.0
+            elif kind in HW_ERRORS and on:
+                obj.set_hardware_error(obj.hardware_error | HW_ERRORS[kind])
+                if kind == "overheat":
+                    obj.set_present(temperature_c=80)
+        elif isinstance(obj, RigActuator):
+            if kind in ("drop", "silent"):
+                obj.silent = on
+            elif kind in MIT_ERROR_CODES and on:
+                obj.temperature_c = 95.0 if kind == "overheat" else 60.0
+                obj.error = MIT_ERROR_CODES[kind]
+
+    # ------------------------------------------------------------------ figures
+    def stats(self) -> dict[str, Any]:
+        """The emulators' side of a run: lines, steps, goals against limits, faults."""
+        wall = np.array(self.step_wall_s) if self.step_wall_s else np.zeros(1)
+        lines = {d.name: dataclasses.asdict(d.stats) | {"baud_bps": d.baud_bps} for d in self.devices}
+        return {"world_steps": self.steps, "step_wall_p50_s": float(np.median(wall)),
+                "step_wall_max_s": float(wall.max()), "lines": lines,
+                "limits": self.limits.as_dict(), "faults_injected": [f.as_dict() for f in self.faults],
+                "ports": self.ports()}
+
+
+def _quat_wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
+    """Rotation matrix -> unit quaternion (w, x, y, z), w >= 0."""
+    tr = float(R[0, 0] + R[1, 1] + R[2, 2])
+    w = math.sqrt(max(0.0, 1.0 + tr)) / 2.0
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1])
+    return w, x, y, z
