@@ -159,6 +159,7 @@ class HardwareBackend:
         self._lo = np.array([j.min_rad for j in setup.joints])
         self._hi = np.array([j.max_rad for j in setup.joints])
         self._cycle = 0
+        self._imu_t = -math.inf  # backend time of the last fresh IMU sample
         self._torque_on: bool | None = None
         self._open = False
 
@@ -344,6 +345,17 @@ class HardwareBackend:
         self._open = False
 
     # ------------------------------------------------------------------ per cycle
+    def bus_stats(self) -> dict[str, dict[str, float]]:
+        """Per Dynamixel bus: packets and bytes, retry rounds, expired waits, CRC errors, wire and bus time."""
+        out = {}
+        for b in self._buses:
+            d = b.bus
+            out[d.port_name] = {"tx_packets": d.tx_packets, "tx_bytes": d.tx_bytes, "rx_bytes": d.rx_bytes,
+                                "retries": d.timeouts, "expired_waits": d.expired_waits,
+                                "expired_wait_s": d.expired_wait_s, "crc_errors": d.rx.crc_errors,
+                                "corrupt": d.corrupt, "wire_time_s": d.wire_time_s(), "bus_time_s": d.bus_time_s()}
+        return out
+
     def health(self) -> dict[str, DeviceHealth]:
         """Per-device condition: error counts, last error, temperature, voltage."""
         out = {sv.device: sv.health for b in self._buses for sv in b.servos}
@@ -613,14 +625,15 @@ class HardwareBackend:
         if imu is None or s is None:
             return ImuSample(np.zeros(3), np.zeros(3), valid=False)
         errors = imu.errors
-        imu.poll()
+        if imu.poll() is not None:
+            self._imu_t = t  # the sample's age in the backend's own clock (sim time in HIL)
         if imu.errors > errors:
             faults.append(DeviceFault("imu", "imu", imu.last_error, fatal=False))
         r = imu.latest
         if r is None:
             return ImuSample(np.zeros(3), np.zeros(3), valid=False)
         lin, gyro = to_base(r, s.axes, s.signs)
-        return ImuSample(lin, gyro, valid=(t - r.t_s) <= s.max_age_s)
+        return ImuSample(lin, gyro, valid=(t - self._imu_t) <= s.max_age_s)
 
     def write(self, command: Command) -> None:
         """Send one cycle's goals; a malformed or out-of-range command raises and sends nothing."""

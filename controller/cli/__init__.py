@@ -20,6 +20,7 @@ COMMANDS: tuple[str, ...] = (
     "controller.cli.bench_cmd",
     "controller.cli.scan_cmd",
     "controller.cli.sim_cmd",
+    "controller.cli.hil_cmd",
     "controller.cli.run_cmd",
     "controller.cli.compare_cmd",
 )
