@@ -140,3 +140,63 @@ def test_automatic_alpha_falls_to_zero_as_a_leg_stretches(model):
     assert alphas[-1] == 0.0
     assert alphas[-2] < alphas[0]
     assert AlphaRule("fixed", 0.3, 1.2e-3, 2.5e-3)(np.array([0.0, 1.0])).tolist() == [0.3, 0.3]
+
+
+def test_lrst_analytic_gradients_equal_central_differences(terms, stance):
+    """The forward-mode derivatives of every sampled figure agree with differences of the values."""
+    feet, _ = stance
+    for i in (0, 2):
+        pb = _problem(terms, feet, i)
+        x = pb.default_guess() + np.random.default_rng(i).normal(0, 0.005, 6)
+        f_lin, f_ang, h, slack, *grads = pb.evaluate(x)
+        v = pb.values(x[None])
+        for got, name in zip((f_lin, f_ang, h, slack), ("f_lin", "f_ang", "h", "slack")):
+            np.testing.assert_allclose(got, v[name][0], rtol=0, atol=1e-12)
+        eps = 1e-6
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = eps
+            plus, minus = pb.evaluate(x + e, jacobian=False), pb.evaluate(x - e, jacobian=False)
+            for g, a, b in zip(grads, plus, minus):
+                fd = (a - b) / (2 * eps)
+                np.testing.assert_allclose(g[j], fd, rtol=0, atol=1e-5 * np.abs(fd).max() + 1e-12)
+
+
+def _rates_reference(pl, theta, dt):
+    """dL/dt of one limb link by link, written plainly (I_l w_l rotated per link, cross products)."""
+    t0, t1, t2 = theta[:, 0], theta[:, 1], theta[:, 2]
+    psi = pl.hip_yaw + t0
+    Rz = np.array([[np.cos(psi), -np.sin(psi), 0 * psi], [np.sin(psi), np.cos(psi), 0 * psi],
+                   [0 * psi, 0 * psi, 1 + 0 * psi]]).transpose(2, 0, 1)
+    def Ry(a):  # the pitch joints turn about -y
+        c, s = np.cos(a), np.sin(a)
+        z, o = 0 * a, 1 + 0 * a
+        return np.array([[c, z, -s], [z, o, z], [s, z, c]]).transpose(2, 0, 1)
+    rots = [Rz, Rz @ Ry(t1), Rz @ Ry(t1 + t2)]
+    origins = [np.zeros((len(t0), 3)), Rz @ pl.a, None]
+    origins[2] = origins[1] + (rots[1] @ np.array([pl.L2, 0, 0]))
+    com = np.array([pl.hip + origins[l] + rots[l] @ pl.lever[l] for l in range(3)])  # (3, N, 3)
+    wd = np.gradient(theta, dt, axis=0)
+    wd[[0, -1]] = 0.0
+    z = np.array([0, 0, 1.0])
+    y = np.array([0, -1.0, 0])
+    # link angular velocities in the base frame
+    ax_pitch = np.einsum("nab,b->na", Rz, y)
+    omega = [wd[:, :1] * z, wd[:, :1] * z + wd[:, 1:2] * ax_pitch, wd[:, :1] * z + (wd[:, 1:2] + wd[:, 2:3]) * ax_pitch]
+    hrot = sum(np.einsum("nab,bc,ndc,nd->na", rots[l], pl.inertia[l], rots[l], omega[l]) for l in range(3))
+    cdd = (com[:, 2:] - 2 * com[:, 1:-1] + com[:, :-2]) / dt ** 2
+    lin = np.einsum("l,lna->na", pl.mass, cdd)
+    ang = np.einsum("l,lna->na", pl.mass, np.cross(com[:, 1:-1], cdd)) + (hrot[2:] - hrot[:-2]) / (2 * dt)
+    return lin.T, ang.T
+
+
+def test_closed_form_rates_equal_the_link_by_link_formula(terms, stance):
+    from controller.planning.lrst import PlanarLimb
+    feet, _ = stance
+    for i in range(4):
+        pb = _problem(terms, feet, i)
+        theta, _ = terms.chains[i].ik(pb.path_world(pb.default_guess()[None])[0])
+        lin, ang = PlanarLimb(terms.chains[i]).rates(theta, pb.dt)
+        ref_lin, ref_ang = _rates_reference(PlanarLimb(terms.chains[i]), theta, pb.dt)
+        np.testing.assert_allclose(lin, ref_lin, rtol=0, atol=1e-9 * np.abs(ref_lin).max())
+        np.testing.assert_allclose(ang, ref_ang, rtol=0, atol=1e-9 * np.abs(ref_ang).max())
