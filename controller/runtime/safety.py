@@ -105,14 +105,22 @@ class StopRequests:
         self.emergency.set()
 
     def install_signal_handlers(self) -> Callable[[], None]:
-        """SIGINT and SIGTERM ask for a controlled stop; returns a function that restores the old handlers."""
+        """SIGINT and SIGTERM ask for a controlled stop, SIGUSR1 is the software e-stop input
+        (``kill -USR1 PID`` from a supervisor or a button daemon); returns a function that restores
+        the old handlers. Only the main thread may install them: elsewhere this does nothing."""
         previous = {}
+        if threading.current_thread() is not threading.main_thread():
+            return lambda: None
 
         def handler(signum: int, _frame: object) -> None:
             self.request_stop(signal.Signals(signum).name)
 
+        def estop(signum: int, _frame: object) -> None:
+            self.emergency_stop(signal.Signals(signum).name)
+
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, handler)
+        previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, estop)
 
         def restore() -> None:
             for sig, old in previous.items():

@@ -188,6 +188,18 @@ def test_sigint_sets_a_controlled_stop(model):
     assert stop.controlled.is_set() and stop.reason == "SIGINT"
 
 
+def test_sigusr1_is_the_e_stop_input(model):
+    import os
+    import signal
+    stop = StopRequests()
+    restore = stop.install_signal_handlers()
+    try:
+        os.kill(os.getpid(), signal.SIGUSR1)
+    finally:
+        restore()
+    assert stop.emergency.is_set() and not stop.controlled.is_set() and stop.reason == "SIGUSR1"
+
+
 def test_the_e_stop_turns_torque_off_and_keeps_grippers_closed(model):
     stop = StopRequests()
     ctrl, backend, worker, _ = make(model, steps=4, stop=stop)
