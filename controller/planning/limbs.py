@@ -99,21 +99,22 @@ class LimbChain:
         com = pos + (rot @ self.lever[:, :, None])[..., 0]
         inertia = rot @ self.local_inertia @ rot.transpose(0, 1, 3, 2)
         foot = pos[:, 2] + rot[:, 2] @ self.foot_t
-        J = np.cross(axes, foot[:, None, :] - pos).transpose(0, 2, 1)  # (N, xyz, joint)
+        J = _cross(axes, foot[:, None, :] - pos).transpose(0, 2, 1)  # (N, xyz, joint)
         # link l's CoM moves with joints j <= l
         lever = com[:, :, None, :] - pos[:, None, :, :]  # [n, link, joint, xyz]
-        Jc = np.cross(np.broadcast_to(axes[:, None, :, :], lever.shape), lever)
-        Jc = Jc * _LOWER[None, :, :, None]
+        Jc = _cross(axes[:, None, :, :], lever)
+        Jc *= _LOWER[None, :, :, None]
         Jc = Jc.transpose(0, 1, 3, 2)  # [n, link, xyz, joint]
         return LimbKinematics(theta=th, joint_pos=pos, axes=axes, rot=rot, com=com, inertia=inertia,
                               foot=foot, J=J, Jc=Jc)
 
     def coupling(self, k: LimbKinematics) -> np.ndarray:
         """(N, 6, 3) H_bm of this limb: [linear; angular about the base origin] momentum per joint rate."""
-        lin = np.einsum("l,nlaj->naj", self.mass, k.Jc)
-        ang = np.einsum("l,nlab,nlbj->naj", self.mass, _skew_stack(k.com), k.Jc)
+        mJc = k.Jc * self.mass[None, :, None, None]
+        lin = mJc.sum(axis=1)
+        ang = (_skew_stack(k.com) @ mJc).sum(axis=1)
         # rotational part: link l turns at sum_{j<=l} a_j theta_dot_j
-        ang = ang + np.einsum("nlab,nbj,lj->naj", k.inertia, k.axes.transpose(0, 2, 1), _LOWER)
+        ang += (k.inertia @ k.axes.transpose(0, 2, 1)[:, None] * _LOWER[None, :, None, :]).sum(axis=1)
         return np.concatenate([lin, ang], axis=1)
 
     def spatial_inertia(self, k: LimbKinematics) -> np.ndarray:
@@ -121,11 +122,12 @@ class LimbChain:
         m = self.mass
         S = _skew_stack(k.com)  # (N, 3, 3, 3)
         out = np.zeros((k.theta.shape[0], 6, 6))
-        mc = np.einsum("l,nlab->nab", m, S)
+        mS = S * m[None, :, None, None]
+        mc = mS.sum(axis=1)
         out[:, :3, :3] = self.total_mass * np.eye(3)
         out[:, :3, 3:] = -mc
         out[:, 3:, :3] = mc
-        out[:, 3:, 3:] = k.inertia.sum(axis=1) - np.einsum("l,nlab,nlbc->nac", m, S, S)
+        out[:, 3:, 3:] = k.inertia.sum(axis=1) - (mS @ S).sum(axis=1)
         return out
 
     def mass_moment(self, k: LimbKinematics) -> np.ndarray:
@@ -177,6 +179,17 @@ class LimbChain:
 
 
 _LOWER = np.tril(np.ones((3, 3)))  # [link, joint]: link l moves with joints j <= l
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis, broadcasting (np.cross is several times slower on small stacks)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def _skew_stack(v: np.ndarray) -> np.ndarray:

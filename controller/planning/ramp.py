@@ -21,7 +21,7 @@ from controller.errors import PlanningError
 from controller.planning.baseline import baseline_swing
 from controller.planning.bezier import SwingCurve
 from controller.planning.foothold import resting_height_m
-from controller.planning.geometry import quat_to_rot, rot_log
+from controller.planning.geometry import quat_to_rot
 from controller.planning.limbs import RobotTerms
 from controller.planning.lrst import LrstWeights, SwingProblem, chord_height, optimize_swing
 from controller.planning.momentum import AlphaRule, distribute
@@ -118,6 +118,17 @@ def _rates(x: np.ndarray, dt_s: float) -> np.ndarray:
     v[0] = 0.0
     v[-1] = 0.0
     return v
+
+
+def _rot_log_batch(R: np.ndarray) -> np.ndarray:
+    """(N, 3) rotation vectors of (N, 3, 3) rotations (angles below pi), like geometry.rot_log each."""
+    v = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    s = np.linalg.norm(v, axis=1)
+    c = 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0)
+    ang = np.arctan2(s, c)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(s > 1e-12, ang / s, 1.0)
+    return v * k[:, None]
 
 
 def gia_margins(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com_acc_m_s2: np.ndarray,
@@ -267,8 +278,7 @@ class _PlannerBase(ABC):
             qd = np.gradient(q, tt, axis=0)
             v_w = np.gradient(pos, tt, axis=0)
             omega = np.zeros((len(tt), 3))
-            for k in range(1, len(tt) - 1):
-                omega[k] = rot_log(R[k - 1].T @ R[k + 1]) / (tt[k + 1] - tt[k - 1])
+            omega[1:-1] = _rot_log_batch(np.einsum("nba,nbc->nac", R[:-2], R[2:])) / (tt[2:] - tt[:-2])[:, None]
             twist = np.concatenate([np.einsum("nba,nb->na", R, v_w), omega], axis=1)
             L = np.einsum("nab,nb->na", H_b, twist)
             for j, ch in enumerate(self.terms.chains):

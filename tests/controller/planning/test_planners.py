@@ -97,3 +97,13 @@ def test_batched_gia_margin_equals_the_reference(model):
         got = gia_margins(feet, grasp, com, acc, g, 2.25, 0.9)
         ref = [gia_margin(feet, grasp, com[k], acc[k], g, 2.25, 0.9) for k in range(20)]
         np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+def test_batched_rotation_log_equals_the_reference():
+    from scipy.spatial.transform import Rotation
+
+    from controller.planning.geometry import rot_log
+    from controller.planning.ramp import _rot_log_batch
+    R = Rotation.from_rotvec(Rotation.random(30, random_state=3).as_rotvec() * 0.5).as_matrix()
+    R = np.concatenate([R, np.eye(3)[None]])
+    np.testing.assert_allclose(_rot_log_batch(R), np.array([rot_log(r) for r in R]), atol=1e-12)
