@@ -98,17 +98,23 @@ class RigChain(DynamixelChain):
 
 
 class DxlLine(WireDevice):
-    """A Dynamixel bus on a pty: the chain's answers on the wire's schedule (return delays included)."""
+    """A Dynamixel bus on a pty: the chain's answers on the wire's schedule (return delays included).
 
-    def __init__(self, name: str, chain: RigChain, baud_bps: int, latency_s: float = 0.0) -> None:
+    Works with any :class:`DynamixelChain`; a :class:`RigChain` also adds its servos' fault delays."""
+
+    def __init__(self, name: str, chain: DynamixelChain, baud_bps: int, latency_s: float = 0.0) -> None:
         super().__init__(name, baud_bps, latency_s)
         self.chain = chain
+        self._delay_s = max((s.return_delay_s for s in chain.servos.values()), default=0.0)
 
     def respond(self, data: bytes) -> tuple[bytes, float]:
         chain = self.chain
-        chain.replied.clear()
+        if isinstance(chain, RigChain):
+            chain.replied.clear()
+            reply = chain.process(data)
+            return reply, sum(s.return_delay_s + s.extra_delay_s for s in chain.replied)
         reply = chain.process(data)
-        return reply, sum(s.return_delay_s + s.extra_delay_s for s in chain.replied)
+        return reply, reply.count(proto.HEADER) * self._delay_s
 
 
 class RigActuator(EmulatedMitActuator):

@@ -27,6 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ids", type=_ids, default=list(range(1, 17)), help="servo IDs (default 1-16)")
     p.add_argument("--cycles", type=int, default=2000, help="timed cycles per client (default 2000)")
     p.add_argument("--no-sdk", action="store_true", help="skip the ROBOTIS dynamixel-sdk comparison")
+    p.add_argument("--hil", action="store_true",
+                   help="through the wire-timed pty emulator at 1 and 4 Mbps, return delay 0 (cycle_rate_hz per baud)")
     add_json_arg(p)
     p.set_defaults(func=run)
 
@@ -68,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     from drivers.errors import DriverError
 
     ids = list(args.ids)
+    if args.hil:
+        return _run_hil(args, ids)
 
     def make_port() -> tuple[Any, _Meter | None, str]:
         if args.port is None:
@@ -166,3 +170,27 @@ def _sdk_version() -> str:
         return version("dynamixel-sdk")
     except Exception:  # noqa: BLE001 (metadata missing is not an error here)
         return "?"
+
+
+def _run_hil(args: argparse.Namespace, ids: list[int]) -> int:
+    """The cycle through hil's pty emulator with wire timing, per baud, beside the wire budget."""
+    from hil.bench import bench_pty_bus
+
+    bauds = [1_000_000, 4_000_000]
+    per = bench_pty_bus(bauds, ids, args.cycles, write_address=GOAL, write_size=GOAL_SIZE, read_address=STATE,
+                        read_size=STATE_SIZE)
+    result = {"port": "hil pty emulator (wire-timed, return delay 0)", "ids": ids, "cycles": args.cycles,
+              "write": f"sync write {GOAL}+{GOAL_SIZE}", "read": f"sync read {STATE}-{STATE + STATE_SIZE - 1}",
+              "bauds": per, "cycle_rate_hz": {b: f["cycle_rate_hz"] for b, f in per.items()}}
+
+    def human(r: dict[str, Any]) -> str:
+        lines = [f"bus cycle through the pty emulator, {len(r['ids'])} servos: {r['write']} + {r['read']}, "
+                 f"{r['cycles']} cycles"]
+        lines.append(f"{'baud':>10}{'rate':>12}{'p50 cycle':>12}{'wire budget':>14}{'budget rate':>14}")
+        for f in r["bauds"].values():
+            lines.append(f"{f['baud_bps']:>10}{f['cycle_rate_hz']:>9.0f} Hz{f['cycle_p50_s'] * 1e3:>9.2f} ms"
+                         f"{f['wire_budget_s'] * 1e3:>11.2f} ms{f['wire_budget_hz']:>11.0f} Hz")
+        return "\n".join(lines)
+
+    emit(result, args.json, human)
+    return 0
