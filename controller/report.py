@@ -113,9 +113,10 @@ def _aggregate(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "steps_requested": sum(int(s["steps_requested"]) for s in summaries),
         "runs_completed": sum(1 for s in summaries if int(s["steps_completed"]) >= int(s["steps_requested"])),
         "max_contact_force_n": max((float(s["max_contact_force_n"]) for s in summaries), default=0.0),
-        "mean_peak_contact_force_n": float(np.mean([s["max_contact_force_n"] for s in summaries])) if n else 0.0,
+        "median_peak_contact_force_n": float(np.median([s["max_contact_force_n"] for s in summaries])) if n else 0.0,
         "min_gia_margin": min((float(s["min_gia_margin"]) for s in summaries), default=0.0),
         "distance_m": sum(float(s["distance_m"]) for s in summaries),
+        "hold_reasons": sorted({str(s["hold_reason"]) for s in summaries if s.get("hold_reason")}),
     }
 
 
@@ -166,19 +167,27 @@ def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float) -> s
                                                              else "fails at none of the Hurst values tried."))
     incomplete = {p: aggregates[p]["runs"] - aggregates[p]["runs_completed"] for p in names}
     if any(incomplete.values()):
-        parts.append("Runs that did not finish every step: " + ", ".join(
-            f"{PLANNER_LABEL.get(p, p)} {incomplete[p]}" for p in names) + ".")
-    parts.append("Peak hold force " + ", ".join(
+        reasons = sorted({r for p in names for r in aggregates[p]["hold_reasons"]})
+        parts.append("Runs that stopped before their last step: " + ", ".join(
+            f"{PLANNER_LABEL.get(p, p)} {incomplete[p]} of {aggregates[p]['runs']}" for p in names)
+            + (" (the controller held: " + ", ".join(f'"{r}"' for r in reasons) + ")" if reasons else "") + ".")
+    parts.append("Peak |hold force| " + ", ".join(
         f"{PLANNER_LABEL.get(p, p)} {aggregates[p]['max_contact_force_n']:.3f} N" for p in names)
-        + f" (holding limit {holding_force_n:.2f} N); lowest GIA margin " + ", ".join(
+        + " (median of the runs' peaks " + ", ".join(
+        f"{PLANNER_LABEL.get(p, p)} {aggregates[p]['median_peak_contact_force_n']:.3f} N" for p in names)
+        + f"; holding limit {holding_force_n:.2f} N); lowest GIA margin " + ", ".join(
         f"{PLANNER_LABEL.get(p, p)} {aggregates[p]['min_gia_margin']:.3f} m/s^2" for p in names) + ".")
+    over = [p for p in names if aggregates[p]["max_contact_force_n"] > holding_force_n]
+    if over:
+        parts.append("Only a pull above the limit breaks a grasp, so a peak above it without a detachment was a "
+                     "push into the surface.")
     if "ramp" in aggregates and "baseline" in aggregates:
-        fb, fr = aggregates["baseline"]["max_contact_force_n"], aggregates["ramp"]["max_contact_force_n"]
+        fb, fr = (aggregates[p]["median_peak_contact_force_n"] for p in ("baseline", "ramp"))
         if fb > 0:
             d = (fr - fb) / fb
-            parts.append(f"RAMP's peak is {abs(d) * 100:.0f} % {'lower' if d < 0 else 'higher'} than the baseline's"
-                         + (" — both stay under the limit here, so this world does not separate them by failure."
-                            if not any(failed.values()) and max(fb, fr) < holding_force_n else "."))
+            parts.append(f"RAMP's median peak is {abs(d) * 100:.0f} % {'lower' if d < 0 else 'higher'} than the "
+                         "baseline's" + (" — no grasp broke on either side, so these worlds do not separate the "
+                                         "planners by failure." if not any(failed.values()) else "."))
     return " ".join(parts)
 
 
@@ -208,7 +217,7 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
             ("detachments", lambda a: f"{a['total_detachments']}"),
             ("steps completed", lambda a: f"{a['steps_completed']} of {a['steps_requested']}"),
             ("peak hold force, N", lambda a: f"{a['max_contact_force_n']:.3f}"),
-            ("mean peak hold force per run, N", lambda a: f"{a['mean_peak_contact_force_n']:.3f}"),
+            ("median of the runs' peak hold force, N", lambda a: f"{a['median_peak_contact_force_n']:.3f}"),
             ("lowest GIA margin, m/s^2", lambda a: f"{a['min_gia_margin']:.3f}"),
             ("distance walked, cm", lambda a: f"{a['distance_m'] * 100:.1f}")]
     lines += [f"| {label} | " + " | ".join(fmt(aggregates[p]) for p in names) + " |" for label, fmt in rows]
@@ -249,9 +258,10 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
                                        _pair([f"{a['min_gia_margin']:.3f}" if a else "-" for a in per])]) + " |")
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures]
-    lines += ["", "Peak hold force: the largest pull any attached gripper takes in a control period "
-              "(ground truth; a gripper lets go above the holding force). Bold values exceed it. "
-              "Every run's full `sim` summary is in `summary.json`; time series in `series/`.", ""]
+    lines += ["", "Peak hold force: the largest |force| (push or pull) on any holding gripper in a control "
+              "period (ground truth). A gripper lets go when a *pull* exceeds the holding force; bold values "
+              "exceed it. Steps are a/b completed/asked; `hold` means the controller stopped the walk (reason "
+              "given). Every run's full `sim` summary is in `summary.json`; time series in `series/`.", ""]
     return "\n".join(lines)
 
 
@@ -273,11 +283,17 @@ def _draw_time_series(ax_force, ax_gia, runs: Sequence[RunResult], holding_force
         p = r.summary["planner"]
         colour = PLANNER_COLOUR.get(p, "tab:gray")
         n_det = len(r.summary["detachments"])
-        label = f"{PLANNER_LABEL.get(p, p)} ({n_det} detachment{'s' if n_det != 1 else ''})"
+        label = (f"{PLANNER_LABEL.get(p, p)}: {n_det} detachment{'s' if n_det != 1 else ''}, "
+                 f"{r.summary['steps_completed']}/{r.summary['steps_requested']} steps"
+                 + (" (held)" if r.summary["final_phase"] == "hold" else ""))
         if r.series is not None and len(r.series.t_s):
             s = r.series
-            ax_force.plot(s.t_s, s.max_hold_force_n, color=colour, lw=0.7, alpha=0.9, label=label)
-            ax_gia.plot(s.t_s, s.gia_margin_m_s2, color=colour, lw=0.7, alpha=0.9, label=PLANNER_LABEL.get(p, p))
+            lw = 1.1 if p == "baseline" else 0.7  # the baseline drawn first and wider shows under RAMP
+            ax_force.plot(s.t_s, s.max_hold_force_n, color=colour, lw=lw, alpha=0.85, label=label)
+            ax_gia.plot(s.t_s, s.gia_margin_m_s2, color=colour, lw=lw, alpha=0.85, label=PLANNER_LABEL.get(p, p))
+            if r.summary["final_phase"] == "hold":  # where the controller stopped the walk
+                ax_force.plot(s.t_s[-1], s.max_hold_force_n[-1], "s", color=colour, ms=6)
+                ax_gia.plot(s.t_s[-1], s.gia_margin_m_s2[-1], "s", color=colour, ms=6)
         det = r.summary["detachments"]
         if det:
             t = np.array([d["time_s"] for d in det])
@@ -288,6 +304,9 @@ def _draw_time_series(ax_force, ax_gia, runs: Sequence[RunResult], holding_force
     if any(r.summary["detachments"] for r in runs):
         ax_force.scatter([], [], marker="x", color="k", label="detachment")
         ax_gia.plot([], [], color="k", ls=":", lw=1.0, label="detachment")
+    if any(r.summary["final_phase"] == "hold" for r in runs):
+        for ax in (ax_force, ax_gia):
+            ax.plot([], [], "s", color="k", ms=5, label="walk held (stopped)")
     ax_force.set_ylabel("max contact (hold) force, N")
     ax_force.set_ylim(bottom=0.0, top=max(ax_force.get_ylim()[1], holding_force_n * 1.15))
     ax_force.set_title(f"Max contact force — {title}", fontsize=10)
@@ -412,6 +431,22 @@ def write_report(out_dir: Path, runs: Sequence[RunResult], meta: dict[str, Any])
     report_md = out_dir / "report.md"
     report_md.write_text(render_markdown(summaries, aggregates, figures, meta))
     return ReportFiles(summary_json=summary_json, report_md=report_md, figures=figures)
+
+
+def load_report(out_dir: Path) -> tuple[list[RunResult], dict[str, Any]]:
+    """The runs and meta a report folder holds (summary.json and series/), to redraw it without walking."""
+    out_dir = Path(out_dir)
+    path = out_dir / "summary.json"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ReportError(f"{path}: cannot read the report's summary ({exc})") from None
+    runs = []
+    for s in doc.get("runs", []):
+        series = out_dir / s["series_file"] if s.get("series_file") else None
+        runs.append(RunResult(s, RunSeries.load(series) if series is not None and series.exists() else None))
+    meta = {k: v for k, v in doc.items() if k not in ("aggregates", "runs", "figures")}
+    return runs, meta
 
 
 def _plain(value: Any) -> Any:

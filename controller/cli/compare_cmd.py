@@ -45,6 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also save the first terrain's two Rerun recordings (OUT/<planner>.rrd)")
     p.add_argument("--jobs", type=int, default=2, help="walks run at once, one process each (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--redraw", action="store_true",
+                   help="walk nothing: rewrite report.md and the figures in --out from its summary.json and series/")
     p.set_defaults(func=run)
 
 
@@ -132,15 +134,17 @@ def run_job(job: WalkJob) -> dict[str, Any]:
     return summary
 
 
-def plan_jobs(args: argparse.Namespace, out: Path) -> list[WalkJob]:
-    """Both planners on every seed x Hurst terrain, terrain by terrain (baseline first)."""
-    seeds, hursts = parse_seeds(args.seeds), parse_hurst(args.hurst)
+def plan_jobs(args: argparse.Namespace, out: Path, cfg: Any) -> list[WalkJob]:
+    """Both planners on every seed x Hurst terrain, terrain by terrain (baseline first); a flag left out
+    takes the config's value."""
+    seeds = [cfg.sim.terrain.seed if s is None else s for s in parse_seeds(args.seeds)]
+    hursts = [cfg.sim.terrain.hurst if h is None else h for h in parse_hurst(args.hurst)]
     jobs: list[WalkJob] = []
     first = True
     for hurst in hursts:
         for seed in seeds:
             for planner in PLANNERS:
-                name = f"{planner}-s{'cfg' if seed is None else seed}-h{'cfg' if hurst is None else f'{hurst:.2f}'}"
+                name = f"{planner}-s{seed}-h{hurst:.2f}"
                 jobs.append(WalkJob(index=len(jobs), config=str(args.config), planner=planner, seed=seed,
                                     sigma_m=args.sigma, hurst=hurst, cycles=args.cycles, rate_hz=args.rate,
                                     series_path=str(out / "series" / f"{name}.npz"),
@@ -164,13 +168,16 @@ def check_args(args: argparse.Namespace) -> None:
 
 def compare(args: argparse.Namespace, argv_text: str = "astroclimb compare") -> dict[str, Any]:
     """Run every walk, write the report folder; returns the summary.json object."""
-    from controller.report import RunResult, RunSeries, write_report
+    from controller.report import RunResult, RunSeries, load_report, write_report
 
     check_args(args)
     cfg = config_of(args)
     out: Path = args.out
+    if args.redraw:
+        runs, meta = load_report(out)
+        return _document(write_report(out, runs, meta), out)
     (out / "series").mkdir(parents=True, exist_ok=True)
-    jobs = plan_jobs(args, out)
+    jobs = plan_jobs(args, out, cfg)
     progress = not args.quiet
     if progress:
         print(f"compare: {len(jobs)} walks ({len(jobs) // 2} terrain(s) x 2 planners, {args.cycles} cycle(s) "
@@ -191,12 +198,16 @@ def compare(args: argparse.Namespace, argv_text: str = "astroclimb compare") -> 
     wall_s = time.perf_counter() - t0
     runs = [RunResult(results[j.index], RunSeries.load(Path(j.series_path))) for j in jobs]
     meta = {"command": argv_text, "config": str(args.config), "cycles": args.cycles,
-            "seeds": [s for s in parse_seeds(args.seeds)], "hurst": [h for h in parse_hurst(args.hurst)],
+            "seeds": sorted({j.seed for j in jobs}), "hurst": sorted({j.hurst for j in jobs}, reverse=True),
             "sigma_m": args.sigma if args.sigma is not None else cfg.sim.terrain.sigma_m,
             "holding_force_n": cfg.sim.holding_force_n, "jobs": args.jobs, "wall_s": wall_s,
             "recordings": [j.rrd_path for j in jobs if j.rrd_path is not None]}
-    files = write_report(out, runs, meta)
-    document = json.loads(files.summary_json.read_text())  # exactly what summary.json holds, plus where it is
+    return _document(write_report(out, runs, meta), out)
+
+
+def _document(files: Any, out: Path) -> dict[str, Any]:
+    """What --json prints: exactly what summary.json holds, plus where the report's files are."""
+    document = json.loads(files.summary_json.read_text())
     document.update({"out": str(out), "summary_json": str(files.summary_json), "report_md": str(files.report_md),
                      "figures": [str(f) for f in files.figures]})
     return document

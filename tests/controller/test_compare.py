@@ -70,7 +70,12 @@ def test_findings_say_which_way_it_went():
     both_fine = [fake_summary("baseline", 1, 0.8, peak=0.52), fake_summary("ramp", 1, 0.8, peak=0.48)]
     text = findings(aggregate_runs(both_fine), 0.9)
     assert text.startswith("Neither planner detached")
-    assert "8 % lower" in text and "does not separate them" in text
+    assert "8 % lower" in text and "do not separate the planners" in text
+    assert "push into the surface" not in text and "stopped before" not in text
+    held = [fake_summary("baseline", 1, 0.8, peak=1.2, steps=2), fake_summary("ramp", 1, 0.8)]
+    text = findings(aggregate_runs(held), 0.9)
+    assert 'baseline 1 of 1, RAMP 0 of 1 (the controller held: "gripper lost")' in text
+    assert "push into the surface" in text  # 1.2 N held without a detachment: it pushed
     standing = [dict(s, steps_requested=0, steps_completed=0) for s in both_fine]
     assert "--cycles 0" in findings(aggregate_runs(standing), 0.9)
 
