@@ -14,11 +14,13 @@ How it is solved:
   is d/dt (H_bm phi_dot) written out per link (exact H_bm at every sample, no interpolation: the limb
   moves in the plane of its yaw, so the link CoMs and rotations have flat closed forms), with central
   differences in time. It agrees with the model's H_bm phi_dot to the discretisation (tested).
-- Epigraph form makes the maxima exact: min C1 s1 + C2 s2 + C3 s3 with s1 >= |dL_lin/dt| at the
-  largest local peaks, s2 likewise, s3 >= |h_sw - max h| and every joint bound's smallest slack >= 0
-  (the knee's as the knee cosine, smooth even out of reach); SLSQP, gradients by forward differences
-  of one batched evaluation (7 candidate paths at once); warm start from the previous swing of the
-  same limb when it scores better than the default guess.
+- Epigraph form makes the maxima exact: min C1 s1 + C2 s2 + C3 s3 with s1 >= |dL_lin/dt| at every
+  sample within a few samples of a local peak (peaks of at least half the max), s2 likewise,
+  s3 >= |h_sw - max h| and every joint bound's smallest slack >= 0 (the knee's as the knee cosine,
+  smooth even out of reach). SLSQP with exact gradients (forward mode by hand through the Bezier,
+  the closed-form IK and the rates: one evaluation with its Jacobian is ~50 small numpy operations);
+  if a sample left out ends above its bound, it joins and SLSQP resumes from there. Warm start from
+  the previous swing of the same limb when it scores better than the default guess.
 """
 
 from __future__ import annotations
@@ -218,10 +220,9 @@ class SwingProblem:
     """The LRST problem of one swing: fixed base pose, start and end feet, sampling, weights, limits.
 
     Solved in epigraph form, which makes the max terms exact: minimise C1 s1 + C2 s2 + C3 s3 subject
-    to s1 >= |dL_lin/dt| and s2 >= |dL_ang/dt| at every interior sample, s3 >= |h_sw - max h|, and the
-    smallest joint-limit slack of each bound >= 0. Every sample is a constraint (not only the current
-    peaks), so the constraint set does not change between iterations and SLSQP converges in ~10
-    iterations. The gradients are analytic (:meth:`evaluate`: forward mode through the Bezier, the
+    to s1 >= |dL_lin/dt| and s2 >= |dL_ang/dt| at the samples near the rates' peaks (a set fixed
+    during one SLSQP run, so the problem stays smooth and SLSQP converges in ~10-25 iterations),
+    s3 >= |h_sw - max h|, and the smallest joint-limit slack of each bound >= 0. The gradients are analytic (:meth:`evaluate`: forward mode through the Bezier, the
     closed-form IK and the momentum rates), checked against finite differences in the tests.
     """
 
@@ -466,13 +467,18 @@ class SwingProblem:
 
 
 _PASSES = 4  # SLSQP runs, each with the rate constraints near the current peaks (plus the earlier ones)
-_KEEP = 0.6  # rate samples kept as constraints: those at least this fraction of the max at the start point
+_KEEP = 0.5  # local peaks of a rate at least this fraction of its max are kept as constraints ...
+_HALF_WIDTH = 6  # ... with this many samples either side (fewer constraints: SLSQP's QP costs ~m^2)
 _EPI_TOL = 1e-4  # a left-out sample may exceed the epigraph bound by this fraction before it is added
 
 
 def _near_peaks(f: np.ndarray) -> np.ndarray:
-    """Indices where f is at least ``_KEEP`` of its max (where a peak can be, near the current point)."""
-    return np.flatnonzero(f >= _KEEP * f.max())
+    """Samples within ``_HALF_WIDTH`` of every local maximum of f that is at least ``_KEEP`` of the max."""
+    inner = np.flatnonzero((f[1:-1] >= f[:-2]) & (f[1:-1] >= f[2:])) + 1
+    peaks = np.concatenate([inner, [int(np.argmax(f))]])
+    peaks = peaks[f[peaks] >= _KEEP * f.max()]
+    near = (peaks[:, None] + np.arange(-_HALF_WIDTH, _HALF_WIDTH + 1)).ravel()
+    return np.unique(np.clip(near, 0, len(f) - 1))
 
 
 def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, max_iter: int = 40,
