@@ -7,12 +7,13 @@ Flags: ``--fault KIND:DEVICE@T_S[:DURATION_S]`` (repeatable); scenario files (TO
     device = "lf_knee"      # a joint name, a servo ID ("5" or "id5"), a gripper limb ("lf" / "gripper_lf"), "imu"
     at_s = 2.0              # sim time it starts
     duration_s = 0.5        # optional: omitted = until the end of the run
-    delay_s = 0.006         # "delay" only: how late each reply is
+    delay_s = 0.03          # "delay" only: how late each reply is (default 30 ms)
 
 Kinds and what the emulated device does:
 
 - ``drop``     a servo's (or MIT actuator's) replies are lost for the duration (short: retries; long: fatal)
-- ``delay``    a servo answers ``delay_s`` late (past the driver's timeout: retries)
+- ``delay``    a servo answers ``delay_s`` late (default 30 ms, past the driver's HIL timeout: retries); in a
+  Sync Read the replies behind it wait for it (one wire), so the whole read is late
 - ``crc``      a servo answers with a bad CRC
 - ``overload`` / ``overheat``  a servo raises Hardware Error Status 0x20 / 0x04 (torque off per its
   Shutdown mask; only a reboot clears it); an MIT actuator reports error 2 (overcurrent) / 1 (overheat)
@@ -31,7 +32,7 @@ from pathlib import Path
 from hil.pty import HilError
 
 KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "silent", "no_grasp", "stall")
-DEFAULT_DELAY_S = 0.006
+DEFAULT_DELAY_S = 0.03  # past the drivers' HIL timeout (wire + 2 x 1 ms latency + 20 ms margin)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,44 @@
+"""A short walk through the emulators (ptys, wire timing, virtual CAN) matches sim on the same seed."""
+
+from __future__ import annotations
+
+import math
+
+from controller.cli.hil_cmd import hil_walk
+from controller.cli.sim_cmd import simulate
+from tests.hil.conftest import walk_args
+
+
+def _limits_kept(s: dict) -> None:
+    lim = s["hil"]["limits"]
+    assert lim["goals_checked"] > 1000 and lim["goals_outside_limits"] == 0, lim["first_outside"]
+
+
+def test_dynamixel_walk_matches_sim(dxl_cfg):
+    # 4.3 s of sim time at the config's 500 Hz: step 0 (lh) swings, grasps and moves the base
+    args = walk_args(max_s=4.3)
+    hil = hil_walk(dxl_cfg, args)
+    sim = simulate(dxl_cfg, walk_args(max_s=4.3))
+    assert sim["steps_completed"] == 1  # the reference: one step in 4.3 s
+    assert hil["steps_completed"] == sim["steps_completed"]
+    assert hil["final_phase"] == sim["final_phase"] and hil["hold_reason"] == ""
+    assert hil["detachments"] == [] and sim["detachments"] == []
+    assert math.isclose(hil["max_contact_force_n"], sim["max_contact_force_n"], rel_tol=0.35)
+    assert abs(hil["distance_m"] - sim["distance_m"]) < 0.005
+    h = hil["hil"]
+    assert h["world_steps"] == hil["loop"]["cycles"]  # one world step per controller cycle
+    assert h["invalid_reads"] == 0 and not any(f["fatal"] for f in h["device_faults_seen"])
+    assert h["lines"]["dynamixel main"]["rx_bytes"] > 100 * h["world_steps"]  # the bytes really flowed
+    assert h["lines"]["imu"]["replies"] > 0
+    _limits_kept(hil)
+
+
+def test_can_walk_stands_and_swings(can_cfg):
+    # the CAN variant at its 250 Hz: through release and into the swing, no device fault
+    s = hil_walk(can_cfg, walk_args(max_s=1.0))
+    assert s["hil"]["joints"] == ["mit"]
+    phases = [t["to"] for t in s["transitions"]]
+    assert phases[:2] == ["release", "swing"] and s["final_phase"] == "swing"
+    assert not any(f["fatal"] for f in s["hil"]["device_faults_seen"])
+    assert s["detachments"] == []
+    _limits_kept(s)
