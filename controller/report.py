@@ -101,7 +101,7 @@ def hurst_key(hurst: float) -> str:
     return f"{float(hurst):.2f}"
 
 
-def _aggregate(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def _aggregate(summaries: Sequence[dict[str, Any]], holding_force_n: float) -> dict[str, Any]:
     n = len(summaries)
     detached = sum(1 for s in summaries if s["detachments"])
     return {
@@ -117,10 +117,13 @@ def _aggregate(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "min_gia_margin": min((float(s["min_gia_margin"]) for s in summaries), default=0.0),
         "distance_m": sum(float(s["distance_m"]) for s in summaries),
         "hold_reasons": sorted({str(s["hold_reason"]) for s in summaries if s.get("hold_reason")}),
+        # a peak over the limit that broke nothing was a push into the surface (only pulls detach)
+        "runs_over_limit_without_detachment": sum(1 for s in summaries if not s["detachments"]
+                                                  and float(s["max_contact_force_n"]) > holding_force_n),
     }
 
 
-def aggregate_runs(summaries: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+def aggregate_runs(summaries: Sequence[dict[str, Any]], holding_force_n: float) -> dict[str, dict[str, Any]]:
     """Per planner: runs, detachment rate (runs with >= 1 detachment / runs), total detachments, steps,
     max contact force, min GIA margin, ... overall and ``per_hurst`` (keyed by :func:`hurst_key`)."""
     out: dict[str, dict[str, Any]] = {}
@@ -128,9 +131,10 @@ def aggregate_runs(summaries: Sequence[dict[str, Any]]) -> dict[str, dict[str, A
     planners += sorted({s["planner"] for s in summaries} - set(planners))
     for planner in planners:
         mine = [s for s in summaries if s["planner"] == planner]
-        agg = _aggregate(mine)
+        agg = _aggregate(mine, holding_force_n)
         hursts = sorted({float(s["hurst"]) for s in mine}, reverse=True)  # smooth to rough
-        agg["per_hurst"] = {hurst_key(h): _aggregate([s for s in mine if hurst_key(s["hurst"]) == hurst_key(h)])
+        agg["per_hurst"] = {hurst_key(h): _aggregate([s for s in mine if hurst_key(s["hurst"]) == hurst_key(h)],
+                                                     holding_force_n)
                             for h in hursts}
         out[planner] = agg
     return out
@@ -161,10 +165,10 @@ def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float) -> s
         parts.append("; ".join(f"{PLANNER_LABEL.get(p, p)} detached in {failed[p]} of {aggregates[p]['runs']} "
                                f"run(s) ({aggregates[p]['total_detachments']} detachment(s))" for p in names) + ".")
         if n_h > 1:
-            for p in names:
-                h = first_failing_hurst(aggregates, p)
-                parts.append(f"{PLANNER_LABEL.get(p, p)} " + (f"first fails at Hurst {h:.2f}." if h is not None
-                                                             else "fails at none of the Hurst values tried."))
+            first = {p: first_failing_hurst(aggregates, p) for p in names}
+            parts.append("Smoothest terrain with a detachment: " + ", ".join(
+                f"{PLANNER_LABEL.get(p, p)} " + (f"Hurst {first[p]:.2f}" if first[p] is not None else "none tried")
+                for p in names) + " (lower Hurst is rougher).")
     incomplete = {p: aggregates[p]["runs"] - aggregates[p]["runs_completed"] for p in names}
     if any(incomplete.values()):
         reasons = sorted({r for p in names for r in aggregates[p]["hold_reasons"]})
@@ -177,10 +181,11 @@ def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float) -> s
         f"{PLANNER_LABEL.get(p, p)} {aggregates[p]['median_peak_contact_force_n']:.3f} N" for p in names)
         + f"; holding limit {holding_force_n:.2f} N); lowest GIA margin " + ", ".join(
         f"{PLANNER_LABEL.get(p, p)} {aggregates[p]['min_gia_margin']:.3f} m/s^2" for p in names) + ".")
-    over = [p for p in names if aggregates[p]["max_contact_force_n"] > holding_force_n]
+    over = [p for p in names if aggregates[p]["runs_over_limit_without_detachment"]]
     if over:
-        parts.append("Only a pull above the limit breaks a grasp, so a peak above it without a detachment was a "
-                     "push into the surface.")
+        parts.append("Only a pull above the limit breaks a grasp: " + ", ".join(
+            f"{PLANNER_LABEL.get(p, p)}'s peak above it in {aggregates[p]['runs_over_limit_without_detachment']} "
+            "run(s) without a detachment" for p in over) + " was a push into the surface.")
     if "ramp" in aggregates and "baseline" in aggregates:
         fb, fr = (aggregates[p]["median_peak_contact_force_n"] for p in ("baseline", "ramp"))
         if fb > 0:
@@ -188,7 +193,8 @@ def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float) -> s
             parts.append(f"RAMP's median peak is {abs(d) * 100:.0f} % {'lower' if d < 0 else 'higher'} than the "
                          "baseline's" + (" — no grasp broke on either side, so these worlds do not separate the "
                                          "planners by failure." if not any(failed.values()) else "."))
-    return " ".join(parts)
+    text = " ".join(parts)
+    return text[:1].upper() + text[1:]
 
 
 # ---------------------------------------------------------------------------------------------- markdown
@@ -376,11 +382,25 @@ def plot_roughness(path: Path, summaries: Sequence[dict[str, Any]], aggregates: 
     return path
 
 
+def overview_terrains(terrains: Sequence[Sequence[RunResult]],
+                      limit: int = OVERVIEW_TERRAINS) -> list[Sequence[RunResult]]:
+    """At most ``limit`` terrains for the overview: those where a walk detached or stopped first, then the
+    rest, shown in their original order (every terrain still gets its own figure)."""
+    def failed(runs: Sequence[RunResult]) -> bool:
+        return any(r.summary["detachments"] or r.summary["final_phase"] == "hold" for r in runs)
+
+    order = sorted(range(len(terrains)), key=lambda i: (not failed(terrains[i]), i))[:limit]
+    return [terrains[i] for i in sorted(order)]
+
+
 def plot_overview(path: Path, terrains: Sequence[Sequence[RunResult]], summaries: Sequence[dict[str, Any]],
                   aggregates: dict[str, dict[str, Any]], holding_force_n: float, title: str) -> Path:
     """Everything at a glance: a row per terrain (the first few) and, for several Hurst values, roughness."""
     plt = _pyplot()
-    shown = list(terrains)[:OVERVIEW_TERRAINS]
+    shown = overview_terrains(terrains)
+    if len(shown) < len(terrains):
+        title += (f" — {len(shown)} of {len(terrains)} terrains shown (those where a walk failed, then the "
+                  "rest; every terrain has its own figure)")
     rough = len(next(iter(aggregates.values()))["per_hurst"]) > 1
     rows = len(shown) + (1 if rough else 0)
     fig, axes = plt.subplots(rows, 2, figsize=(13, 3.6 * rows + 0.6), constrained_layout=True, squeeze=False)
@@ -416,7 +436,7 @@ def write_report(out_dir: Path, runs: Sequence[RunResult], meta: dict[str, Any])
     out_dir.mkdir(parents=True, exist_ok=True)
     holding = float(meta.get("holding_force_n", 0.9))
     summaries = [r.summary for r in runs]
-    aggregates = aggregate_runs(summaries)
+    aggregates = aggregate_runs(summaries, holding)
     terrains = group_by_terrain(runs)
     figures = [plot_overview(out_dir / "overview.png", terrains, summaries, aggregates, holding,
                              f"baseline vs RAMP, {meta.get('cycles', '?')} cycle(s) per run")]

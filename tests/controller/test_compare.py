@@ -13,7 +13,7 @@ from controller.cli import main
 from controller.cli.compare_cmd import parse_hurst, parse_seeds
 from controller.errors import ConfigError
 from controller.report import (ReportError, RunResult, RunSeries, aggregate_runs, findings, first_failing_hurst,
-                               render_markdown, write_report)
+                               group_by_terrain, overview_terrains, render_markdown, terrain_key, write_report)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -48,7 +48,7 @@ def fake_runs():
 
 
 def test_aggregates_count_runs_with_a_detachment_per_planner_and_per_hurst():
-    agg = aggregate_runs(fake_runs())
+    agg = aggregate_runs(fake_runs(), 0.9)
     assert list(agg) == ["baseline", "ramp"]
     b, r = agg["baseline"], agg["ramp"]
     assert (b["runs"], b["runs_with_detachment"], b["total_detachments"]) == (6, 3, 6)
@@ -64,25 +64,26 @@ def test_aggregates_count_runs_with_a_detachment_per_planner_and_per_hurst():
 
 
 def test_findings_say_which_way_it_went():
-    text = findings(aggregate_runs(fake_runs()), 0.9)
-    assert "baseline detached in 3 of 6 run(s)" in text and "RAMP detached in 0 of 6" in text
-    assert "baseline first fails at Hurst 0.50" in text and "RAMP fails at none" in text
+    text = findings(aggregate_runs(fake_runs(), 0.9), 0.9)
+    assert "Baseline detached in 3 of 6 run(s)" in text and "RAMP detached in 0 of 6" in text
+    assert "Smoothest terrain with a detachment: baseline Hurst 0.50, RAMP none tried" in text
     both_fine = [fake_summary("baseline", 1, 0.8, peak=0.52), fake_summary("ramp", 1, 0.8, peak=0.48)]
-    text = findings(aggregate_runs(both_fine), 0.9)
+    text = findings(aggregate_runs(both_fine, 0.9), 0.9)
     assert text.startswith("Neither planner detached")
     assert "8 % lower" in text and "do not separate the planners" in text
     assert "push into the surface" not in text and "stopped before" not in text
     held = [fake_summary("baseline", 1, 0.8, peak=1.2, steps=2), fake_summary("ramp", 1, 0.8)]
-    text = findings(aggregate_runs(held), 0.9)
+    text = findings(aggregate_runs(held, 0.9), 0.9)
     assert 'baseline 1 of 1, RAMP 0 of 1 (the controller held: "gripper lost")' in text
-    assert "push into the surface" in text  # 1.2 N held without a detachment: it pushed
+    assert "baseline's peak above it in 1 run(s) without a detachment was a push" in text
+    assert "push into the surface" not in findings(aggregate_runs(fake_runs(), 0.9), 0.9)  # over the limit: detached
     standing = [dict(s, steps_requested=0, steps_completed=0) for s in both_fine]
-    assert "--cycles 0" in findings(aggregate_runs(standing), 0.9)
+    assert "--cycles 0" in findings(aggregate_runs(standing, 0.9), 0.9)
 
 
 def test_markdown_puts_the_planners_side_by_side_and_flags_forces_over_the_limit():
     summaries = fake_runs()
-    md = render_markdown(summaries, aggregate_runs(summaries), [], {"holding_force_n": 0.9, "cycles": 1})
+    md = render_markdown(summaries, aggregate_runs(summaries, 0.9), [], {"holding_force_n": 0.9, "cycles": 1})
     assert "| | baseline | RAMP |" in md
     assert "| runs with a detachment | 3 (50 %) | 0 (0 %) |" in md
     assert "| 2 | 30 | 0.50 | 2/4 / 4/4 | 2 / 0 | **0.950** / 0.430 |" in md
@@ -102,6 +103,12 @@ def test_report_folder_from_hand_made_runs(tmp_path):
     assert doc["aggregates"]["baseline"]["per_hurst"]["0.30"]["detachment_rate"] == 1.0
     assert len(doc["runs"]) == 12 and doc["figures"][0] == "overview.png"
     assert "![roughness](roughness.png)" in files.report_md.read_text()
+    # the overview draws the terrains where a walk failed first (then the rest), in their order
+    terrains = group_by_terrain(runs)
+    assert [terrain_key(t[0].summary) for t in overview_terrains(terrains, limit=4)] == [
+        (1, 0.03, 0.8), (2, 0.03, 0.5), (1, 0.03, 0.3), (2, 0.03, 0.3)]
+    assert [terrain_key(t[0].summary) for t in overview_terrains(terrains, limit=2)] == [
+        (2, 0.03, 0.5), (1, 0.03, 0.3)]
     with pytest.raises(ReportError):  # a series whose columns disagree cannot be drawn
         RunSeries(t, t[:-1], t)
 
