@@ -262,6 +262,9 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
                                        _pair([f"{a['total_detachments']}" if a else "-" for a in per]),
                                        _pair([f"{a['max_contact_force_n']:.3f}" if a else "-" for a in per]),
                                        _pair([f"{a['min_gia_margin']:.3f}" if a else "-" for a in per])]) + " |")
+    if meta.get("recordings"):
+        lines += ["", "Rerun recordings of the first terrain: " + ", ".join(
+            f"`{Path(r).name}`" for r in meta["recordings"]) + " (open with `rerun FILE.rrd`)."]
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures]
     lines += ["", "Peak hold force: the largest |force| (push or pull) on any holding gripper in a control "
