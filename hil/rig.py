@@ -184,16 +184,18 @@ class Rig:
     the emulators' ports; :meth:`close` stops everything.
     """
 
-    def __init__(self, cfg: Config, *, rate_hz: float, terrain_seed: int | None = None,
-                 sigma_m: float | None = None, hurst: float | None = None,
-                 faults: Sequence[FaultSpec] = (), record_truth: bool = True,
+    def __init__(self, cfg: Config, sim: Any, *, rate_hz: float, faults: Sequence[FaultSpec] = (),
                  latency_s: float = 0.0) -> None:
-        from controller.cli.sim_setup import build_sim
-
+        """``sim`` is the world as ``astroclimb sim`` builds it (``controller.cli.sim_setup.build_sim``:
+        a SimSetup with ``backend``, ``world``, ``truth``, ``terrain``); the rig owns it from here on."""
         self.cfg = cfg
-        self.hw: HardwareSetup = parse_hardware(cfg.hardware, cfg.source)
+        self.sim = sim
         self.period_s = 1.0 / rate_hz
-        self.sim = build_sim(cfg, terrain_seed=terrain_seed, sigma_m=sigma_m, hurst=hurst, record_truth=record_truth)
+        try:
+            self.hw: HardwareSetup = parse_hardware(cfg.hardware, cfg.source)
+        except BaseException:
+            sim.backend.close()
+            raise
         self.world = self.sim.world
         self.backend = self.sim.backend
         self.devices: list[WireDevice] = []
@@ -211,7 +213,6 @@ class Rig:
             raise
         self.steps = 0
         self.step_wall_s: list[float] = []
-        self.pending_mit = False
         self.error: BaseException | None = None
 
     # ------------------------------------------------------------------ construction

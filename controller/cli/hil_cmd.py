@@ -122,6 +122,7 @@ class FaultLog:
 def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None) -> dict[str, Any]:
     """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``)."""
     from controller.cli.sim_cmd import check_sim_args
+    from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
@@ -131,8 +132,8 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None) -> dict[str, Any
     check_sim_args(args)
     faults = faults_of(args)
     rate = args.rate or cfg.loop.rate_hz
-    rig = Rig(cfg, rate_hz=rate, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-              faults=faults)
+    rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst),
+              rate_hz=rate, faults=faults)
     log = FaultLog()
     steps = 4 * args.cycles
     switch = sys.getswitchinterval()
@@ -237,11 +238,12 @@ def run_emulate(args: argparse.Namespace, ready: threading.Event | None = None,
     """Serve the emulated devices until SIGINT/SIGTERM (or ``--duration``); prints the ports first."""
     import json
 
+    from controller.cli.sim_setup import build_sim
     from hil.rig import Rig
 
     cfg = config_of(args)
     rate = args.rate or cfg.loop.rate_hz
-    rig = Rig(cfg, rate_hz=rate, terrain_seed=args.terrain_seed, faults=faults_of(args))
+    rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed), rate_hz=rate, faults=faults_of(args))
     stop = stop or threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():

@@ -23,6 +23,8 @@ def test_drivers_know_only_the_backend_interface():
     assert {m for m in _imports("drivers") if m.split(".")[0] in ("controller", "sim", "hil")} == {"controller.backend"}
 
 
-def test_hil_chain_uses_drivers_protocol_not_the_controller():
+def test_hil_uses_drivers_and_sim_not_the_controller_runtime():
+    # issue 8: hil wires drivers to sim, and may read the controller's backend/config/robot/terrain only
     mods = _imports("hil")
-    assert not {m for m in mods if m.split(".")[0] in ("controller", "sim")} - {"controller.backend"}
+    allowed = ("controller.backend", "controller.config", "controller.robot", "controller.terrain")
+    assert not {m for m in mods if m.split(".")[0] == "controller" and not m.startswith(allowed)}

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from controller.cli.hil_cmd import run_emulate
+from controller.cli.sim_setup import build_sim
 from drivers.dynamixel.bus import DynamixelBus
 from drivers.dynamixel.models import RAD_PER_TICK
 from hil.bench import bench_pty_bus, wire_budget_s
@@ -43,7 +44,7 @@ def test_reply_waits_for_the_wire():
 
 @pytest.fixture(scope="module")
 def rig(dxl_cfg):
-    r = Rig(dxl_cfg, rate_hz=500.0).start()
+    r = Rig(dxl_cfg, build_sim(dxl_cfg), rate_hz=500.0).start()
     yield r
     r.close()
 
