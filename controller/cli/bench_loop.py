@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         sim_args.cycles = max(1, math.ceil(args.seconds / 14.0))
         sim_args.realtime, sim_args.quiet = True, True
         sim_args.max_s = args.seconds
+        sim_args.truth_every = 10  # evaluation only: the loop's figures don't need it every period
         summary = simulate(cfg, sim_args)
     finally:
         sys.setswitchinterval(old)

@@ -78,7 +78,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     if make_telemetry is None:
         make_telemetry = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
-    setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst)
+    setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
+                      truth_every=getattr(args, "truth_every", 1))
     spawn = setup.spawn
     initial = stance_from_joints(RobotModel(cfg.urdf_path), spawn.joint_pos_rad, spawn.base_pos_m,
                                  spawn.base_quat_xyzw)

@@ -24,26 +24,36 @@ from controller.runtime.controller import Controller
 from controller.runtime.gait import Phase
 from controller.runtime.loop import FixedRateLoop, LoopStats, setup_realtime
 from controller.runtime.params import controller_params
-from controller.runtime.planner_worker import PlannerWorker
+from controller.runtime.planner_worker import PlannerWorker, ProcessPlannerWorker
 from controller.runtime.safety import StopRequests
 from controller.terrain import Terrain
 
 PLANNERS = ("ramp", "baseline")
 
 
-def planner_factory(name: str, cfg: Config, terrain: Terrain, rate_hz: float) -> Callable[[], StepPlanner]:
-    """A factory the worker thread calls to build its own planner (and its own RobotModel)."""
-    from controller.planning.ramp import BaselinePlanner, PlannerParams, RampPlanner
+@dataclass(frozen=True)
+class PlannerSpec:
+    """A picklable recipe for a step planner: the worker (thread or process) builds its own from it."""
+
+    name: str
+    urdf_path: str
+    terrain: Terrain
+    params: object  # controller.planning.ramp.PlannerParams
+
+    def __call__(self) -> StepPlanner:
+        from controller.planning.ramp import BaselinePlanner, RampPlanner
+
+        cls = RampPlanner if self.name == "ramp" else BaselinePlanner
+        return cls(RobotModel(self.urdf_path), self.terrain, self.params)
+
+
+def planner_factory(name: str, cfg: Config, terrain: Terrain, rate_hz: float) -> PlannerSpec:
+    """What the planning worker calls to build its own planner (and its own RobotModel)."""
+    from controller.planning.ramp import PlannerParams
 
     if name not in PLANNERS:
         raise AstroclimbError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")
-    params = PlannerParams.from_config(cfg, dt_s=1.0 / rate_hz)
-    cls = RampPlanner if name == "ramp" else BaselinePlanner
-
-    def make() -> StepPlanner:
-        return cls(RobotModel(cfg.urdf_path), terrain, params)
-
-    return make
+    return PlannerSpec(name, str(cfg.urdf_path), terrain, PlannerParams.from_config(cfg, dt_s=1.0 / rate_hz))
 
 
 @dataclass
@@ -76,8 +86,12 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     params = controller_params(cfg, model, steps, rate_hz=rate_hz)
     stop = stop or StopRequests()
     # against a lockstep simulator run as fast as it goes, time is virtual: waiting for a plan costs no
-    # deadline and keeps runs reproducible. Paced to wall-clock (or on hardware) the loop never waits.
-    worker = PlannerWorker(make_planner, deterministic=backend.lockstep and not paced)
+    # deadline and keeps runs reproducible (a thread is enough). Paced to wall-clock (or on hardware)
+    # the loop never waits, and plans in another process so planning never delays a wake-up.
+    if paced:
+        worker = ProcessPlannerWorker(make_planner, deterministic=False)
+    else:
+        worker = PlannerWorker(make_planner, deterministic=backend.lockstep)
     worker.start()
     controller = Controller(params, worker, initial, stop, model=model)
     warnings = setup_realtime() if realtime_os else []

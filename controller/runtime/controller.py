@@ -14,12 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import Command, GripperCommand, GripperState, RobotState
-from controller.planning.basemove import refit_base_move
 from controller.planning.step import StanceState, StepPlan, Trajectory
 from controller.robot.model import RobotModel
 from controller.runtime.gait import GaitInputs, GaitStateMachine, GaitTimeouts, Phase, TERMINAL
 from controller.runtime.monitor import MonitorLimits, Reaction, ReactionMonitor
-from controller.runtime.planner_worker import PlannerWorker
+from controller.runtime.planner_worker import PlannerWorker, ProcessPlannerWorker, RefitBaseMove
 from controller.runtime.safety import CommandGuard, ReadWatchdog, SafetyLimits, StopRequests
 from controller.runtime.smoothing import JointSmoother, SmoothingError, SmoothingLimits
 
@@ -50,7 +49,7 @@ class ControllerParams:
 class Controller:
     """One robot, one gait: call :meth:`update` once per control period."""
 
-    def __init__(self, params: ControllerParams, worker: PlannerWorker, initial: StanceState,
+    def __init__(self, params: ControllerParams, worker: PlannerWorker | ProcessPlannerWorker, initial: StanceState,
                  stop: StopRequests | None = None, model: RobotModel | None = None) -> None:
         self.p = params
         self.model = model  # for re-fitting the base move to the measured feet; None: follow the plan as is
@@ -231,8 +230,7 @@ class Controller:
             if state.grippers[self.machine.limb_index] is not GripperState.HOLDING:
                 return False
             feet = self.model.feet_in_base(state.joint_pos_rad)  # FK: ~15 us, fine in the loop
-            plan, margin = self.plan, self.p.limit_margin_rad
-            self.worker.submit(key, lambda planner: refit_base_move(planner.model, plan, feet, margin_rad=margin))
+            self.worker.submit(key, RefitBaseMove(self.plan, feet, self.p.limit_margin_rad))
             self._refit_asked = True
         outcome = self.worker.poll(key)
         if outcome is None:
