@@ -102,7 +102,8 @@ class GaitConfig:
     unload_s: float = num(0.1, "s", ge=0.0, le=10.0)  # relax the swing limb before its gripper opens
     release_timeout_s: float = num(1.0, "s", gt=0.0, le=60.0)
     grasp_timeout_s: float = num(1.0, "s", gt=0.0, le=60.0)
-    grasp_retries: int = num(1, "count", ge=0, le=10, integer=True)
+    grasp_retries: int = num(2, "count", ge=0, le=10, integer=True)
+    grasp_probe_m: float = num(0.002, "m", ge=0.0, le=0.02)  # each retry lowers the foot this much first
 
 
 @dataclass(frozen=True)

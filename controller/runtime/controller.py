@@ -41,6 +41,7 @@ class ControllerParams:
     max_missed_reads: int
     init_joints_rad: np.ndarray  # stance INIT reaches when the robot does not already hold
     limit_margin_rad: float = 0.0  # the planners' joint-limit margin (re-fits use it too)
+    grasp_probe_m: float = 0.0  # each grasp retry lowers the swing foot this much (world down)
     init_tolerance_rad: float = 0.01
     settle_s: float = 0.5  # time a terminal phase is held before the run counts as finished
     torque_off_when_stopped: bool = False
@@ -81,6 +82,8 @@ class Controller:
         self._swing_offset = np.zeros(n)  # SWING: relaxed - planned start, faded out over the swing
         self._refit: StepPlan | None = None  # GRASP: the base move fitted to the measured feet
         self._refit_asked = False
+        self._probe_for = 0
+        self._probe_joints = np.zeros(3)
         self._grippers_out = [GripperCommand.KEEP] * len(params.limbs)
 
     # ------------------------------------------------------------------ the cycle
@@ -212,11 +215,36 @@ class Controller:
             i = self.machine.limb_index
             sl = slice(3 * i, 3 * i + 3)
             self._swing_offset[sl] = self._relaxed[sl] - self.plan.swing.joints_rad[0, sl]
+        if new is Phase.GRASP:
+            self._probe_for = 0
         if new in (Phase.SWING, Phase.BASE_MOVE):
             self.tau_s = 0.0
         if new in TERMINAL or new is Phase.WAIT:
             # freeze where the smoothed command is: Ruckig brings the joints to rest, jerk-limited
             self._target[:] = self.smoother.position_rad
+
+    def _probe(self, attempt: int) -> np.ndarray:
+        """The swing limb's joints with its foot ``attempt`` probe steps below the planned foothold.
+
+        A palm that closed on nothing usually hovers a millimetre or two above the ground (its contact
+        model is a sphere, the tibia is not quite vertical, the ground is triangles): lower it, then
+        close again. Computed once per retry (one IK), never per cycle.
+        """
+        if self._probe_for != attempt:
+            i = self.machine.limb_index
+            limb = self.p.limbs[i]
+            joints = self.plan.swing.joints_rad[-1]
+            quat = self.plan.swing.base_quat_xyzw[-1]
+            x, y, z, w = quat
+            down_world = np.array([0.0, 0.0, -attempt * self.p.grasp_probe_m])
+            # world -> base: rotate by the conjugate of the base attitude
+            R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                          [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                          [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+            foot = self.model.limb_fk(limb, joints[3 * i:3 * i + 3]) + R.T @ down_world
+            self._probe_joints = self.model.limb_ik(limb, foot, margin_rad=self.p.limit_margin_rad, nearest=True)
+            self._probe_for = attempt
+        return self._probe_joints
 
     def _base_move_ready(self, state: RobotState) -> bool:
         """GRASP: once the foot holds, fit the base move to the feet as measured (in the worker, off the
@@ -272,6 +300,9 @@ class Controller:
             return
         if phase is Phase.GRASP and self.plan is not None:
             self._target[:] = self.plan.swing.joints_rad[-1]
+            attempt = self.machine.grasp_attempt
+            if attempt and self.model is not None and self.p.grasp_probe_m > 0.0:
+                self._target[3 * self.machine.limb_index:3 * self.machine.limb_index + 3] = self._probe(attempt)
         elif phase is Phase.RELEASE and self.plan is not None:
             self._target[:] = self.plan.swing.joints_rad[0]
             i = self.machine.limb_index

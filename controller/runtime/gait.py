@@ -88,6 +88,7 @@ class GaitStateMachine:
         self.transitions: list[Transition] = []
         self.hold_reason = ""
         self._retries_left = timeouts.grasp_retries
+        self.grasp_attempt = 0  # GRASP: 0 for the first close, 1, 2, ... for each retry
         self._regrasp_opening = False
         self._opened = False  # RELEASE: the open command has gone out
         self._stopping = ""  # controlled stop pending until the feet are safe
@@ -206,6 +207,7 @@ class GaitStateMachine:
             state, f"no grasp after {self.timeouts.grasp_s:g} s")
         if self._retries_left > 0 and state is not GripperState.FAULT:
             self._retries_left -= 1
+            self.grasp_attempt += 1
             self.transitions.append(Transition(g.t_s, self.step, self.limb, Phase.GRASP, Phase.GRASP,
                                                f"gripper {self.limb} {why}: retry"))
             self._regrasp_opening = True
@@ -238,6 +240,7 @@ class GaitStateMachine:
 
     def _start_grasp(self) -> None:
         self._retries_left = self.timeouts.grasp_retries
+        self.grasp_attempt = 0
         self._regrasp_opening = False
         self.gripper_commands[self.limb_index] = GripperCommand.CLOSE
 

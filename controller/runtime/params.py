@@ -37,4 +37,5 @@ def controller_params(cfg: Config, model: RobotModel, steps_total: int,
         max_missed_reads=cfg.safety.max_missed_reads,
         init_joints_rad=np.asarray(nominal),
         limit_margin_rad=margin,
+        grasp_probe_m=g.grasp_probe_m,
     )

@@ -278,3 +278,23 @@ def test_the_base_move_is_refitted_to_the_landed_feet_off_the_loop(model):
     # the fake plan's base move would shift every joint by 0.01 rad; the fit keeps the feet instead
     np.testing.assert_allclose(planner.calls[1][1], ctrl.plan.start.joints_rad, atol=1e-12)
     assert_every_command_safe(backend, params)
+
+
+def test_a_grasp_retry_lowers_the_foot_before_closing_again(model):
+    """Closed on nothing: the palm hovers above the ground. Each retry first lowers the foot by the
+    probe step (world down), then closes again."""
+    from controller.robot.model import RobotModel
+    planner = FakePlanner(DT, model=RobotModel())
+    ctrl, backend, worker, params = make(model, Script(grasp_misses={"lh": 1}), steps=1, planner=planner, refit=True)
+    backend.gripper_s = 0.3  # slow grippers: the command settles within each attempt
+    settled = {}
+
+    def on_cycle(k, state, cmd):
+        if ctrl.phase is Phase.GRASP:
+            settled[ctrl.machine.grasp_attempt] = cmd.joint_pos_rad[3:6].copy()  # last command of each attempt
+
+    run(ctrl, backend, worker, on_cycle=on_cycle)
+    assert ctrl.phase is Phase.DONE and sorted(settled) == [0, 1]
+    drop = model.limb_fk("lh", settled[0]) - model.limb_fk("lh", settled[1])
+    assert drop[2] == pytest.approx(params.grasp_probe_m, abs=1e-4)  # the fake plan's base is level
+    assert abs(drop[0]) < 1e-4 and abs(drop[1]) < 1e-4
