@@ -225,17 +225,45 @@ class Config:
 
 # ---------------------------------------------------------------------------- loading
 def load_config(path: Path | str = DEFAULT_CONFIG) -> Config:
-    """Read and validate a TOML setup file; raises ConfigError with file and key on any problem."""
+    """Read and validate a TOML setup file; raises ConfigError with file and key on any problem.
+
+    A file may start with ``extends = "other.toml"`` (relative to itself): it is then that file with
+    this one's keys laid over it, table by table, so a variant states only what differs.
+    """
     path = Path(path)
+    return config_from_table(_read_table(path, ()), source=str(path))
+
+
+def _read_table(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config file ({exc.strerror or exc})") from exc
+        where = f" (extended by {chain[-1]})" if chain else ""
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror or exc}){where}") from exc
     try:
         table = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
-    return config_from_table(table, source=str(path))
+    base = table.pop("extends", None)
+    if base is None:
+        return table
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{path}: extends: expected the path of another setup file, got {base!r}")
+    base_path = (path.parent / base).resolve()
+    if base_path in chain or base_path == path.resolve():
+        raise ConfigError(f"{path}: extends: {base!r} extends itself (a cycle)")
+    return _overlay(_read_table(base_path, chain + (path.resolve(),)), table)
+
+
+def _overlay(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` laid on ``base``: tables merge key by key, anything else replaces."""
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _overlay(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def config_from_table(table: dict[str, Any], source: str = "<table>") -> Config:

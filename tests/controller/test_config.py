@@ -98,3 +98,27 @@ def test_cli_reports_a_bad_config_in_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "gait.stride_m" in lines[0] and "<= 0.2 (m)" in lines[0]
     assert proc.stdout == ""
+
+
+def test_a_variant_extends_a_base_file_and_states_only_what_differs(tmp_path):
+    (tmp_path / "base.toml").write_text("[gait]\nstride_m = 0.06\nswing_s = 2.0\n[loop]\nrate_hz = 400.0\n")
+    variant = write(tmp_path, 'extends = "base.toml"\n[gait]\nswing_s = 3.0\n')
+    cfg = load_config(variant)
+    assert (cfg.gait.stride_m, cfg.gait.swing_s, cfg.loop.rate_hz) == (0.06, 3.0, 400.0)
+
+
+def test_the_shipped_hardware_variants_share_the_papers_setup():
+    base = load_config(DEFAULT_CONFIG)
+    for name, rate in (("hubrobo_hardware.toml", 500.0), ("hubrobo_can.toml", 250.0)):
+        cfg = load_config(DEFAULT_CONFIG.parent / name)
+        assert cfg.gait == base.gait and cfg.monitor == base.monitor and cfg.sim == base.sim
+        assert cfg.loop.rate_hz == rate and cfg.hardware is not None
+
+
+def test_an_extends_cycle_or_a_missing_base_is_named(tmp_path):
+    (tmp_path / "a.toml").write_text('extends = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('extends = "a.toml"\n')
+    with pytest.raises(ConfigError, match="cycle"):
+        load_config(tmp_path / "a.toml")
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(write(tmp_path, 'extends = "gone.toml"\n'))
