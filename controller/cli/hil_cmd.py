@@ -121,7 +121,7 @@ class FaultLog:
 
 def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None) -> dict[str, Any]:
     """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``)."""
-    from controller.cli.sim_cmd import check_sim_args
+    from controller.cli.sim_cmd import check_sim_args, truth_summary
     from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary
     from controller.planning.ramp import stance_from_joints
@@ -166,26 +166,9 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None) -> dict[str, Any
         sys.setswitchinterval(switch)
         rig.close()
     summary = walk_summary(result, args.planner)
-    truth = rig.sim.truth.summary()
-    seed = cfg.sim.terrain.seed if args.terrain_seed is None else args.terrain_seed
-    walking = summary["walking_time_s"]
+    summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], rig.sim.truth))
     loop = result.loop
     stats = rig.stats()
-    summary.update({
-        "terrain_seed": seed,
-        "sigma_m": cfg.sim.terrain.sigma_m if args.sigma is None else args.sigma,
-        "hurst": cfg.sim.terrain.hurst if args.hurst is None else args.hurst,
-        "cycles_requested": args.cycles,
-        "steps_requested": steps,
-        "sim_time_s": truth.duration_s,
-        "distance_m": truth.distance_walked_m,
-        "speed_m_s": truth.distance_walked_m / walking if walking > 0 else 0.0,
-        "detachments": [{"time_s": d.t_s, "limb": d.limb, "force_n": d.magnitude_n} for d in rig.sim.truth.detachments],
-        "max_contact_force_n": truth.max_hold_force_n,
-        "max_body_contact_force_n": truth.max_body_contact_force_n,
-        "min_gia_margin": truth.min_gia_margin_m_s2,
-        "holding_force_n": cfg.sim.holding_force_n,
-    })
     buses = backend.bus_stats
     summary["hil"] = {
         "config": str(cfg.source),

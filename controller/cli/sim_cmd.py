@@ -99,26 +99,30 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     if on_truth is not None:
         on_truth(setup.truth)
     summary = walk_summary(result, args.planner)
-    truth = setup.truth.summary()
-    seed = cfg.sim.terrain.seed if args.terrain_seed is None else args.terrain_seed
-    walking = summary["walking_time_s"]
-    summary.update({
-        "terrain_seed": seed,
+    summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], setup.truth))
+    return summary
+
+
+def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: float, ground_truth: Any) -> dict[str, Any]:
+    """What only the world knows about a walk (distance, detachments, forces, GIA margin), for the
+    summary of `sim` and `hil` alike."""
+    truth = ground_truth.summary()
+    return {
+        "terrain_seed": cfg.sim.terrain.seed if args.terrain_seed is None else args.terrain_seed,
         "sigma_m": cfg.sim.terrain.sigma_m if args.sigma is None else args.sigma,
         "hurst": cfg.sim.terrain.hurst if args.hurst is None else args.hurst,
         "cycles_requested": args.cycles,
         "steps_requested": steps,
         "sim_time_s": truth.duration_s,
         "distance_m": truth.distance_walked_m,
-        "speed_m_s": truth.distance_walked_m / walking if walking > 0 else 0.0,
+        "speed_m_s": truth.distance_walked_m / walking_s if walking_s > 0 else 0.0,
         "detachments": [{"time_s": d.t_s, "limb": d.limb, "force_n": d.magnitude_n}
-                        for d in setup.truth.detachments],
+                        for d in ground_truth.detachments],
         "max_contact_force_n": truth.max_hold_force_n,
         "max_body_contact_force_n": truth.max_body_contact_force_n,
         "min_gia_margin": truth.min_gia_margin_m_s2,
         "holding_force_n": cfg.sim.holding_force_n,
-    })
-    return summary
+    }
 
 
 def human_summary(r: dict[str, Any]) -> str:

@@ -107,35 +107,15 @@ class _Outcomes:
             self._done.pop(key, None)
 
 
-class PlannerWorker:
-    """One background planning thread; requests are served in order."""
+class _Worker:
+    """The request side both workers share: jobs go into ``_requests``, outcomes come back in ``_out``."""
 
-    def __init__(self, make_planner: Callable[[], StepPlanner], *, deterministic: bool = False) -> None:
-        self._make = make_planner
-        self.deterministic = deterministic
-        self._requests: queue.Queue[tuple[Hashable, Job] | None] = queue.Queue()
-        self._out = _Outcomes(deterministic)
-        self._thread: threading.Thread | None = None
-        self._startup_error = ""
+    _requests: "queue.Queue | mp.Queue"
+    _out: _Outcomes
 
     @property
     def planned_wall_s(self) -> list[float]:
         return self._out.planned_wall_s
-
-    def start(self) -> None:
-        ready = threading.Event()
-        self._thread = threading.Thread(target=self._serve, args=(ready,), name="astroclimb-planner", daemon=True)
-        self._thread.start()
-        ready.wait()
-        if self._startup_error:
-            raise AstroclimbError(f"planner could not start: {self._startup_error}")
-
-    def close(self) -> None:
-        if self._thread is not None:
-            self._requests.put(None)
-            self._thread.join(timeout=5.0)
-            self._thread = None
-        self._out.stop()
 
     def request(self, step: int, start: StanceState, limb: str) -> None:
         """Ask for the plan of ``step`` (swinging ``limb`` from ``start``); returns at once."""
@@ -151,6 +131,33 @@ class PlannerWorker:
 
     def discard(self, key: Hashable) -> None:
         self._out.discard(key)
+
+
+class PlannerWorker(_Worker):
+    """One background planning thread; requests are served in order."""
+
+    def __init__(self, make_planner: Callable[[], StepPlanner], *, deterministic: bool = False) -> None:
+        self._make = make_planner
+        self.deterministic = deterministic
+        self._requests: queue.Queue[tuple[Hashable, Job] | None] = queue.Queue()
+        self._out = _Outcomes(deterministic)
+        self._thread: threading.Thread | None = None
+        self._startup_error = ""
+
+    def start(self) -> None:
+        ready = threading.Event()
+        self._thread = threading.Thread(target=self._serve, args=(ready,), name="astroclimb-planner", daemon=True)
+        self._thread.start()
+        ready.wait()
+        if self._startup_error:
+            raise AstroclimbError(f"planner could not start: {self._startup_error}")
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._requests.put(None)
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self._out.stop()
 
     def _serve(self, ready: threading.Event) -> None:
         try:
@@ -183,7 +190,7 @@ def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, r
         results.put(("outcome", _run_job(planner, *item)))
 
 
-class ProcessPlannerWorker:
+class ProcessPlannerWorker(_Worker):
     """The same worker in its own process: planning never competes with the loop for the interpreter.
 
     ``make_planner`` and the jobs must be picklable (a module-level class or function, not a closure).
@@ -199,10 +206,6 @@ class ProcessPlannerWorker:
         self._out = _Outcomes(deterministic)
         self._proc: mp.process.BaseProcess | None = None
         self._receiver: threading.Thread | None = None
-
-    @property
-    def planned_wall_s(self) -> list[float]:
-        return self._out.planned_wall_s
 
     def start(self, timeout_s: float = 120.0) -> None:
         self._proc = self._ctx.Process(target=_process_main, args=(self._make, self._requests, self._results),
@@ -247,15 +250,3 @@ class ProcessPlannerWorker:
             self._receiver.join(timeout=2.0)
             self._receiver = None
         self._out.stop()
-
-    def request(self, step: int, start: StanceState, limb: str) -> None:
-        self.submit(step, PlanStep(start, limb))
-
-    def submit(self, key: Hashable, job: Job) -> None:
-        self._requests.put((key, job))
-
-    def poll(self, key: Hashable) -> PlanOutcome | None:
-        return self._out.poll(key)
-
-    def discard(self, key: Hashable) -> None:
-        self._out.discard(key)

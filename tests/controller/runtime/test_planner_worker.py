@@ -1,0 +1,58 @@
+"""Planning off the loop: thread and process workers answer the same requests the same way."""
+
+import functools
+
+import numpy as np
+import pytest
+
+from controller.errors import AstroclimbError
+from controller.planning.step import StanceState
+from controller.runtime.planner_worker import PlannerWorker, ProcessPlannerWorker
+
+from .fakes import FakePlanner
+
+DT = 0.005
+START = StanceState(np.zeros(3), np.array([0, 0, 0, 1.0]), np.linspace(-0.5, 0.5, 12), np.zeros((4, 3)))
+
+
+class UnknownLimbPlanner(FakePlanner):
+    """A planner that fails on one limb: the failure must come back as an outcome, not kill the worker."""
+
+    def plan(self, start, limb):
+        if limb == "rf":
+            raise AstroclimbError("rf: foothold out of reach")
+        return super().plan(start, limb)
+
+
+@pytest.mark.parametrize("worker_cls", [PlannerWorker, ProcessPlannerWorker])
+def test_a_worker_plans_requested_steps_and_reports_failures(worker_cls):
+    worker = worker_cls(functools.partial(UnknownLimbPlanner, DT), deterministic=True)
+    worker.start()
+    try:
+        worker.request(0, START, "lh")
+        worker.request(1, START, "rf")
+        ok, bad = worker.poll(0), worker.poll(1)
+    finally:
+        worker.close()
+    assert ok.plan is not None and ok.plan.limb == "lh"
+    np.testing.assert_allclose(ok.plan.swing.joints_rad[0], START.joints_rad)
+    assert bad.plan is None and "foothold out of reach" in bad.error
+    assert len(worker.planned_wall_s) == 2
+
+
+def test_a_non_waiting_poll_returns_none_until_the_plan_is_there():
+    worker = PlannerWorker(functools.partial(FakePlanner, DT), deterministic=False)
+    worker.start()
+    try:
+        assert worker.poll(5) is None  # never requested: nothing, and no waiting
+    finally:
+        worker.close()
+
+
+def test_a_planner_that_cannot_be_built_is_a_clear_error_at_start():
+    def broken():
+        raise ValueError("no terrain map")
+
+    worker = PlannerWorker(broken)
+    with pytest.raises(AstroclimbError, match="no terrain map"):
+        worker.start()
