@@ -21,7 +21,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from controller.telemetry import MODES, SinkSpec, Telemetry, Thresholds, TruthReading
+from controller.telemetry import MODES, SinkSpec, Telemetry, TelemetryError, Thresholds, TruthReading
 from controller.telemetry.sinks import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 from controller.terrain import HeightMap
 
@@ -39,6 +39,9 @@ def add_rerun_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--rerun-bind", default=DEFAULT_BIND,
                    help=f"serve/web: address the gRPC server binds (default {DEFAULT_BIND}: this machine only; "
                         "0.0.0.0 exposes it to the network)")
+    g.add_argument("--rerun-hz", type=float, default=100.0,
+                   help="time series rate in the recording, Hz (default 100; events are always logged; "
+                        "0 logs every control cycle)")
     g.add_argument("--rerun-port", type=int, default=DEFAULT_GRPC_PORT, help=argparse.SUPPRESS)
     g.add_argument("--rerun-web-port", type=int, default=DEFAULT_WEB_PORT, help=argparse.SUPPRESS)
 
@@ -65,8 +68,11 @@ def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loo
     if spec.mode == "off":
         return None
     thresholds = thresholds_from_config(cfg) if cfg is not None else None
+    hz = getattr(args, "rerun_hz", None)
+    if hz is not None and not (hz == 0 or 1.0 <= hz <= 2000.0):
+        raise TelemetryError(f"--rerun-hz: expected 0 or a number in [1, 2000] Hz, got {hz}")
     return Telemetry(spec, controller=controller, loop=loop, truth=truth, terrain=terrain,
-                     thresholds=thresholds, announce=announce).start()
+                     thresholds=thresholds, announce=announce, series_hz=hz or None).start()
 
 
 def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], TruthReading | None]:

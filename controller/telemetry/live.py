@@ -63,8 +63,12 @@ class Telemetry:
                  limbs: tuple[str, ...] = ("lf", "lh", "rh", "rf"), urdf_path: Path = URDF_PATH,
                  capacity: int = 8192, batch_period_s: float = 0.1, rate_3d_hz: float = 30.0,
                  app_id: str = "astroclimb", announce: Callable[[str], None] | None = print,
-                 feet_from_model: bool = True) -> None:
+                 feet_from_model: bool = True, series_hz: float | None = None) -> None:
         self.spec = spec
+        loop_hz = float(getattr(loop, "rate_hz", 0.0) or 0.0)
+        # time series every this many cycles (events are still taken every cycle): logging all 500 Hz
+        # rows costs the drain thread interpreter time the loop then misses
+        self._every = max(1, int(round(loop_hz / series_hz))) if series_hz and loop_hz else 1
         self.controller = controller
         self.loop = loop
         self.truth = truth
@@ -174,7 +178,7 @@ class Telemetry:
         """Copy this cycle's numbers into the ring. Never blocks, never raises."""
         t0 = self._clock()
         try:
-            row = self.ring.slot()
+            row = self.ring.slot() if k % self._every == 0 else None
             c = self.controller
             if row is not None:
                 row[L.TICK] = k

@@ -388,3 +388,22 @@ def test_bench_telemetry_reports_push_cost_and_drain_throughput():
     assert 0 < r["push_p50_s"] <= r["push_p99_s"] < 0.01
     assert r["rows_logged"] == 300 and r["rows_dropped"] == 0
     assert r["drain_rows_per_s"] > 1000
+
+
+def test_time_series_can_be_decimated_while_every_gait_event_is_still_logged(tmp_path, model):
+    """At 100 Hz of a 200 Hz loop the recording holds every second cycle's numbers, and the text log
+    still has every transition (events are taken every cycle)."""
+    path = tmp_path / "decimated.rrd"
+
+    def factory(ctrl, backend, loop):
+        return Telemetry(SinkSpec("save", path=path), controller=ctrl, loop=loop, announce=None,
+                         series_hz=RATE_HZ / 2).start()
+
+    ctrl, backend, loop, tel = run_walk(model, factory)
+    stats = tel.close()
+    n = loop.recorder.count
+    rows, _, chunks = temporal_rows(path)
+    assert rows["/joints/lf_pitch"] == (n + 1) // 2
+    assert sorted(column(chunks["/joints/lf_pitch"], "tick")) == list(range(0, n, 2))
+    assert rows["/log/gait"] == len(ctrl.machine.transitions)
+    assert stats.rows_dropped == 0
