@@ -41,7 +41,8 @@ class ControllerParams:
     max_missed_reads: int
     init_joints_rad: np.ndarray  # stance INIT reaches when the robot does not already hold
     limit_margin_rad: float = 0.0  # the planners' joint-limit margin (re-fits use it too)
-    grasp_probe_m: float = 0.0  # each grasp retry lowers the swing foot this much (world down)
+    grasp_probe_m: float = 0.0  # each grasp retry lowers the swing foot this much (world down) ...
+    probe_contact_n: float = 0.1  # ... unless its servos already push on something this hard
     init_tolerance_rad: float = 0.01
     settle_s: float = 0.5  # time a terminal phase is held before the run counts as finished
     torque_off_when_stopped: bool = False
@@ -83,7 +84,9 @@ class Controller:
         self._refit: StepPlan | None = None  # GRASP: the base move fitted to the measured feet
         self._refit_asked = False
         self._probe_for = 0
+        self._probe_depth = 0
         self._probe_joints = np.zeros(3)
+        self._effort: np.ndarray | None = None
         self._grippers_out = [GripperCommand.KEEP] * len(params.limbs)
 
     # ------------------------------------------------------------------ the cycle
@@ -135,6 +138,7 @@ class Controller:
                 if s is not GripperState.HOLDING:
                     self._grippers_out[i] = GripperCommand.CLOSE
         self._measured = state.joint_pos_rad if state.valid else None
+        self._effort = state.joint_effort_nm if state.valid else None
         self._set_target(new_phase)
         if new_phase is Phase.ESTOP:
             self.smoother.reset(state.joint_pos_rad)
@@ -217,6 +221,7 @@ class Controller:
             self._swing_offset[sl] = self._relaxed[sl] - self.plan.swing.joints_rad[0, sl]
         if new is Phase.GRASP:
             self._probe_for = 0
+            self._probe_depth = 0
         if new in (Phase.SWING, Phase.BASE_MOVE):
             self.tau_s = 0.0
         if new in TERMINAL or new is Phase.WAIT:
@@ -224,27 +229,44 @@ class Controller:
             self._target[:] = self.smoother.position_rad
 
     def _probe(self, attempt: int) -> np.ndarray:
-        """The swing limb's joints with its foot ``attempt`` probe steps below the planned foothold.
+        """The swing limb's joints with its foot lowered for grasp retry ``attempt``.
 
         A palm that closed on nothing usually hovers a millimetre or two above the ground (its contact
-        model is a sphere, the tibia is not quite vertical, the ground is triangles): lower it, then
-        close again. Computed once per retry (one IK), never per cycle.
+        model is a sphere, the tibia is not quite vertical, the ground is triangles): lower it one probe
+        step, then close again. Force-guarded: where the limb's servos already push on something (foot
+        force from the joint efforts, F = J^-T tau, above ``probe_contact_n``) the foot goes no lower —
+        pressing a resting palm into the rock would pull the other grippers off. Computed once per
+        retry, never per cycle.
         """
         if self._probe_for != attempt:
             i = self.machine.limb_index
             limb = self.p.limbs[i]
+            sl = slice(3 * i, 3 * i + 3)
+            if self._measured is not None and not self._foot_loaded(i):
+                self._probe_depth += 1
             joints = self.plan.swing.joints_rad[-1]
-            quat = self.plan.swing.base_quat_xyzw[-1]
-            x, y, z, w = quat
-            down_world = np.array([0.0, 0.0, -attempt * self.p.grasp_probe_m])
-            # world -> base: rotate by the conjugate of the base attitude
+            x, y, z, w = self.plan.swing.base_quat_xyzw[-1]
             R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                           [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                           [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-            foot = self.model.limb_fk(limb, joints[3 * i:3 * i + 3]) + R.T @ down_world
+            down_world = np.array([0.0, 0.0, -self._probe_depth * self.p.grasp_probe_m])
+            foot = self.model.limb_fk(limb, joints[sl]) + R.T @ down_world
             self._probe_joints = self.model.limb_ik(limb, foot, margin_rad=self.p.limit_margin_rad, nearest=True)
             self._probe_for = attempt
         return self._probe_joints
+
+    def _foot_loaded(self, i: int) -> bool:
+        """Whether limb ``i``'s servos push its foot against something (|F| > probe_contact_n)."""
+        effort = self._effort
+        if effort is None or not np.all(np.isfinite(effort)):
+            return True  # unknown: assume the worst and do not press further
+        q = self.model.configuration(self._measured)
+        J = self.model.dynamics(q).J_m[i]
+        try:
+            force = np.linalg.solve(J.T, effort[3 * i:3 * i + 3])
+        except np.linalg.LinAlgError:
+            return True
+        return bool(np.linalg.norm(force) > self.p.probe_contact_n)
 
     def _base_move_ready(self, state: RobotState) -> bool:
         """GRASP: once the foot holds, fit the base move to the feet as measured (in the worker, off the

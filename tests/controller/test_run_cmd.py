@@ -21,9 +21,9 @@ def test_a_setup_without_hardware_is_refused_naming_the_section():
 
 
 def test_a_missing_serial_port_is_one_error_line_naming_the_port(tmp_path):
-    text = (CONFIG_DIR / "hubrobo_hardware.toml").read_text().replace("/dev/ttyUSB0", str(tmp_path / "nope"))
     cfg = tmp_path / "robot.toml"
-    cfg.write_text(text)
+    cfg.write_text(f'extends = "{CONFIG_DIR / "hubrobo_hardware.toml"}"\n'
+                   f'[hardware.buses.main]\nport = "{tmp_path / "nope"}"\n')
     proc = run_cli("--config", str(cfg), "--no-rt")
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
