@@ -25,6 +25,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--switch-interval", type=float, default=2e-4,
                    help="Python's thread switch interval during the run, s (default 2e-4: the loop thread "
                         "gets the interpreter back from the planner within that)")
+    p.add_argument("--spin-us", type=float, default=200.0,
+                   help="the loop sleeps until this long before each deadline, then spins (default 200 us; "
+                        "a value >= the period never sleeps, as a loop on a dedicated core would)")
+    p.add_argument("--rt", action="store_true",
+                   help="ask the OS for real-time treatment (SCHED_FIFO, mlockall), as on the robot; "
+                        "refusals are warnings")
     from controller.cli.telemetry_args import add_rerun_args
 
     add_rerun_args(p)
@@ -58,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         "overruns": loop["overruns"], "overrun_fraction": loop["overruns"] / max(loop["cycles"], 1),
         "read_p50_s": loop["read_p50_s"], "write_p50_s": loop["write_p50_s"],
         "steps_completed": summary["steps_completed"], "telemetry": summary.get("telemetry"),
-        "rerun": args.rerun,
+        "rerun": args.rerun, "spin_us": args.spin_us, "rt": args.rt, "warnings": summary.get("warnings", []),
     }
 
     def human(r: dict[str, Any]) -> str:

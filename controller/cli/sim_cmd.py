@@ -92,6 +92,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
                           max_s=getattr(args, "max_s", None)
                           or 60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0),
                           progress=not args.quiet, make_telemetry=make_telemetry,
+                          spin_s=getattr(args, "spin_us", 200.0) * 1e-6,
+                          realtime_os=getattr(args, "rt", False),
                           telemetry_context={"terrain": setup.terrain, "truth": setup.truth,
                                              "mass_kg": RobotModel(cfg.urdf_path).total_mass_kg})
     finally:

@@ -74,7 +74,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
              on_cycle: Callable[[int, RobotState, Command], None] | None = None,
              realtime_os: bool = False, max_s: float | None = None, progress: bool = True,
              make_telemetry: Callable[..., object] | None = None,
-             telemetry_context: dict | None = None, torque_off_when_stopped: bool = False) -> WalkResult:
+             telemetry_context: dict | None = None, torque_off_when_stopped: bool = False,
+             spin_s: float = 2e-4) -> WalkResult:
     """Drive ``steps`` gait steps from ``initial`` on an opened ``backend``; returns when done or held.
 
     ``make_telemetry(controller=, loop=, **telemetry_context)`` may return an object with ``on_cycle``
@@ -95,7 +96,7 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     worker.start()
     controller = Controller(params, worker, initial, stop, model=model)
     warnings = setup_realtime() if realtime_os else []
-    loop = FixedRateLoop(rate_hz, paced=paced)
+    loop = FixedRateLoop(rate_hz, paced=paced, spin_s=spin_s)
     telemetry = make_telemetry(controller=controller, loop=loop, **(telemetry_context or {})) \
         if make_telemetry is not None else None
     result = WalkResult(controller, None)  # type: ignore[arg-type]

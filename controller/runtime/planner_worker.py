@@ -14,6 +14,7 @@ small picklable objects that get the worker's own planner.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue
 import threading
 import time
@@ -175,8 +176,17 @@ class PlannerWorker(_Worker):
             self._out.put(_run_job(planner, *item))
 
 
-def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, results: mp.Queue) -> None:
-    """The planning process: build the planner once, then serve jobs until told to stop."""
+def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, results: mp.Queue,
+                  niceness: int = 10) -> None:
+    """The planning process: build the planner once, then serve jobs until told to stop.
+
+    It runs below the loop's priority (``niceness``): planning is background work, and on a machine
+    with few cores the loop must win the CPU whenever both want it.
+    """
+    try:
+        os.nice(niceness)
+    except OSError:
+        pass
     try:
         planner = make_planner()
     except Exception as exc:  # noqa: BLE001 - reported to the parent's start()
@@ -188,6 +198,9 @@ def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, r
         if item is None:
             return
         results.put(("outcome", _run_job(planner, *item)))
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class ProcessPlannerWorker(_Worker):
@@ -210,12 +223,31 @@ class ProcessPlannerWorker(_Worker):
     def start(self, timeout_s: float = 120.0) -> None:
         self._proc = self._ctx.Process(target=_process_main, args=(self._make, self._requests, self._results),
                                        name="astroclimb-planner", daemon=True)
-        self._proc.start()
+        # one BLAS/OpenMP thread in the planner: its small matrices gain nothing from more, and a
+        # second thread would take the core the control loop runs on
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})
         try:
-            kind, error = self._results.get(timeout=timeout_s)
-        except queue.Empty:
-            self.close()
-            raise AstroclimbError(f"planner process did not start within {timeout_s:.0f} s") from None
+            self._proc.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        deadline = time.monotonic() + timeout_s
+        while True:  # wait for its word, but notice at once if it died instead
+            try:
+                kind, error = self._results.get(timeout=0.2)
+                break
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    code = self._proc.exitcode
+                    self.close()
+                    raise AstroclimbError(f"planner process died while starting (exit code {code})") from None
+                if time.monotonic() > deadline:
+                    self.close()
+                    raise AstroclimbError(f"planner process did not start within {timeout_s:.0f} s") from None
         if error:
             self.close()
             raise AstroclimbError(f"planner could not start: {error}")

@@ -56,3 +56,17 @@ def test_a_planner_that_cannot_be_built_is_a_clear_error_at_start():
     worker = PlannerWorker(broken)
     with pytest.raises(AstroclimbError, match="no terrain map"):
         worker.start()
+
+
+def _exit_at_once():
+    import os
+    os._exit(3)
+
+
+def test_a_planner_process_that_dies_while_starting_is_reported_at_once():
+    import time
+    worker = ProcessPlannerWorker(_exit_at_once)
+    t0 = time.monotonic()
+    with pytest.raises(AstroclimbError, match="died while starting"):
+        worker.start()
+    assert time.monotonic() - t0 < 30.0  # not the 120 s start-up timeout
