@@ -51,9 +51,9 @@ def run(args: argparse.Namespace) -> int:
         sim_args.planner, sim_args.terrain_seed, sim_args.sigma, sim_args.hurst = "ramp", None, None, None
         sim_args.cycles = max(1, math.ceil(args.seconds / 14.0))
         sim_args.realtime, sim_args.quiet = True, True
-        sim_args.max_s = args.seconds
-        sim_args.truth_every = 10  # evaluation only: the loop's figures don't need it every period
-        summary = simulate(cfg, sim_args)
+        # ground truth is evaluation only: the loop's figures don't need it every period
+        summary = simulate(cfg, sim_args, max_s=args.seconds, truth_every=10, spin_s=args.spin_us * 1e-6,
+                           realtime_os=args.rt)
     finally:
         sys.setswitchinterval(old)
     loop = summary["loop"]

@@ -119,11 +119,13 @@ class FaultLog:
         return list(self.seen.values())
 
 
-def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None) -> dict[str, Any]:
-    """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``)."""
+def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float | None = None) -> dict[str, Any]:
+    """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``).
+
+    ``max_s`` caps the walk's sim time (tests walk a few seconds of it)."""
     from controller.cli.sim_cmd import check_sim_args, truth_summary
     from controller.cli.sim_setup import build_sim
-    from controller.cli.walk import planner_factory, run_walk, walk_summary
+    from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
     from drivers.hardware import HardwareBackend
@@ -156,8 +158,7 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None) -> dict[str, Any
         try:
             result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, rig.sim.terrain, rate),
                               steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=cycle,
-                              max_s=getattr(args, "max_s", None)
-                              or 60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0),
+                              max_s=max_s or walk_time_limit_s(cfg, steps),
                               progress=not args.quiet)
         finally:
             backend.close()

@@ -62,15 +62,17 @@ def check_sim_args(args: argparse.Namespace) -> None:
 
 
 def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=None,
-             on_truth=None) -> dict[str, Any]:
+             on_truth=None, *, max_s: float | None = None, truth_every: int = 1, spin_s: float = 2e-4,
+             realtime_os: bool = False) -> dict[str, Any]:
     """Run one simulated walk for the parsed flags; returns the JSON summary.
 
     Telemetry follows the ``--rerun`` flags unless ``make_telemetry`` is given. ``on_truth(truth)``, if
     given, is called with the run's ``sim.truth.GroundTruth`` once the walk ends (e.g. to keep its time
-    series, as `compare` does), so nothing extra runs on the loop.
+    series, as `compare` does), so nothing extra runs on the loop. The keywords are for benchmarks:
+    a time cap, ground truth every ``truth_every`` periods, the loop's spin window, OS real-time setup.
     """
     from controller.cli.sim_setup import build_sim
-    from controller.cli.walk import planner_factory, run_walk, walk_summary
+    from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
 
@@ -79,23 +81,21 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
         make_telemetry = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
     setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                      truth_every=getattr(args, "truth_every", 1))
+                      truth_every=truth_every)
     spawn = setup.spawn
-    initial = stance_from_joints(RobotModel(cfg.urdf_path), spawn.joint_pos_rad, spawn.base_pos_m,
-                                 spawn.base_quat_xyzw)
+    model = RobotModel(cfg.urdf_path)
+    initial = stance_from_joints(model, spawn.joint_pos_rad, spawn.base_pos_m, spawn.base_quat_xyzw)
     backend = setup.backend
     backend.open(1.0 / rate)
     steps = 4 * args.cycles
     try:
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate),
                           steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=on_cycle,
-                          max_s=getattr(args, "max_s", None)
-                          or 60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0),
+                          max_s=max_s or walk_time_limit_s(cfg, steps),
                           progress=not args.quiet, make_telemetry=make_telemetry,
-                          spin_s=getattr(args, "spin_us", 200.0) * 1e-6,
-                          realtime_os=getattr(args, "rt", False),
+                          spin_s=spin_s, realtime_os=realtime_os,
                           telemetry_context={"terrain": setup.terrain, "truth": setup.truth,
-                                             "mass_kg": RobotModel(cfg.urdf_path).total_mass_kg})
+                                             "mass_kg": model.total_mass_kg})
     finally:
         backend.close()
     if on_truth is not None:

@@ -56,6 +56,11 @@ def planner_factory(name: str, cfg: Config, terrain: Terrain, rate_hz: float) ->
     return PlannerSpec(name, str(cfg.urdf_path), terrain, PlannerParams.from_config(cfg, dt_s=1.0 / rate_hz))
 
 
+def walk_time_limit_s(cfg: Config, steps: int) -> float:
+    """A generous cap on a walk's backend time: twice every step's nominal length, plus a minute."""
+    return 60.0 + steps * 2 * (cfg.gait.swing_s + cfg.gait.base_move_s + 2.0)
+
+
 @dataclass
 class WalkResult:
     """What a walk leaves behind for the summary."""

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import Command, GripperCommand, GripperState, RobotState
+from controller.planning.geometry import quat_to_rot
 from controller.planning.step import StanceState, StepPlan, Trajectory
 from controller.robot.model import RobotModel
 from controller.runtime.gait import GaitInputs, GaitStateMachine, GaitTimeouts, Phase, TERMINAL
@@ -45,7 +46,6 @@ class ControllerParams:
     probe_contact_n: float = 0.1  # ... unless its servos already push on something this hard
     init_tolerance_rad: float = 0.01
     settle_s: float = 0.5  # time a terminal phase is held before the run counts as finished
-    torque_off_when_stopped: bool = False
 
 
 class Controller:
@@ -80,6 +80,7 @@ class Controller:
         self._init_closed = False
         self._measured: np.ndarray | None = None
         self._relaxed = np.zeros(n)  # RELEASE: where the swing limb was relaxed (held until the swing)
+        self._relaxed_set = False
         self._swing_offset = np.zeros(n)  # SWING: relaxed - planned start, faded out over the swing
         self._refit: StepPlan | None = None  # GRASP: the base move fitted to the measured feet
         self._refit_asked = False
@@ -88,6 +89,7 @@ class Controller:
         self._probe_joints = np.zeros(3)
         self._effort: np.ndarray | None = None
         self._grippers_out = [GripperCommand.KEEP] * len(params.limbs)
+        self._inputs = GaitInputs(t_s=0.0, grippers=())
 
     # ------------------------------------------------------------------ the cycle
     @property
@@ -116,15 +118,18 @@ class Controller:
         if phase in (Phase.SWING, Phase.BASE_MOVE):
             self.tau_s += dt * self.time_scale
         traj = self._trajectory(phase)
-        inputs = GaitInputs(
-            t_s=t, grippers=state.grippers,
-            init_reached=self._init_reached(state) if phase is Phase.INIT else False,
-            plan_ready=self.next_plan is not None,
-            trajectory_done=traj is not None and self.tau_s >= traj.duration_s - 1e-9,
-            base_move_ready=self._base_move_ready(state) if phase is Phase.GRASP else True,
-            estop=self.stop.emergency.is_set(), fatal_fault=fatal, watchdog_tripped=tripped,
-            stop_requested=self.stop.reason if self.stop.controlled.is_set() else "",
-            monitor_stop=level >= Reaction.STOP)
+        inputs = self._inputs  # one record, refilled every cycle (the loop allocates little)
+        inputs.t_s = t
+        inputs.grippers = state.grippers
+        inputs.init_reached = self._init_reached(state) if phase is Phase.INIT else False
+        inputs.plan_ready = self.next_plan is not None
+        inputs.trajectory_done = traj is not None and self.tau_s >= traj.duration_s - 1e-9
+        inputs.base_move_ready = self._base_move_ready(state) if phase is Phase.GRASP else True
+        inputs.estop = self.stop.emergency.is_set()
+        inputs.fatal_fault = fatal
+        inputs.watchdog_tripped = tripped
+        inputs.stop_requested = self.stop.reason if self.stop.controlled.is_set() else ""
+        inputs.monitor_stop = level >= Reaction.STOP
         if phase is Phase.WAIT and self.plan_errors and self.next_plan is None:
             self.machine.go(t, Phase.HOLD, f"no plan for step {self.machine.step}: {self.plan_errors[-1]}")
         new_phase = self.machine.tick(inputs)
@@ -151,8 +156,7 @@ class Controller:
             self.smoother.reset(self.guard.last_rad)
             smoothed = self.smoother.position_rad
         joints = self.guard.safe(smoothed)
-        torque = not (self.p.torque_off_when_stopped and self.finished and self.stop.controlled.is_set())
-        return Command(joints.copy(), self.smoother.velocity_rad_s.copy(), tuple(self._grippers_out), torque_on=torque)
+        return Command(joints.copy(), self.smoother.velocity_rad_s.copy(), tuple(self._grippers_out))
 
     # ------------------------------------------------------------------ helpers
     def _start(self, state: RobotState) -> None:
@@ -202,6 +206,7 @@ class Controller:
     def _enter(self, new: Phase, old: Phase, state: RobotState) -> None:
         if new is Phase.RELEASE:
             self._relaxed[:] = 0.0
+            self._relaxed_set = False
         if new is Phase.RELEASE and self.next_plan is not None:
             self.plan, self.next_plan = self.next_plan, None
         if new is Phase.BASE_MOVE and self.plan is not None:
@@ -245,10 +250,7 @@ class Controller:
             if self._measured is not None and not self._foot_loaded(i):
                 self._probe_depth += 1
             joints = self.plan.swing.joints_rad[-1]
-            x, y, z, w = self.plan.swing.base_quat_xyzw[-1]
-            R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                          [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                          [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+            R = quat_to_rot(self.plan.swing.base_quat_xyzw[-1])
             down_world = np.array([0.0, 0.0, -self._probe_depth * self.p.grasp_probe_m])
             foot = self.model.limb_fk(limb, joints[sl]) + R.T @ down_world
             self._probe_joints = self.model.limb_ik(limb, foot, margin_rad=self.p.limit_margin_rad, nearest=True)
@@ -333,6 +335,8 @@ class Controller:
                 # relax the swing limb where it stands: its servo stops pushing, so the hold it is about
                 # to let go of carries nothing and the release does not jolt the other grippers
                 self._relaxed[sl] = self._measured[sl]
-            elif not self.machine.unloading and not np.any(self._relaxed[sl]):
+                self._relaxed_set = True
+            elif not self._relaxed_set:  # no unload phase (unload_s = 0): start from the plan
                 self._relaxed[sl] = self._target[sl]
+                self._relaxed_set = True
             self._target[sl] = self._relaxed[sl]

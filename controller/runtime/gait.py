@@ -162,12 +162,16 @@ class GaitStateMachine:
         """RELEASE, before the gripper is told to open: the swing limb is being relaxed."""
         return self.phase is Phase.RELEASE and not self._opened
 
+    def _open_when_unloaded(self, t_s: float) -> None:
+        """RELEASE: once the limb has been relaxed for unload_s, tell its gripper to open."""
+        if t_s - self.since_s >= self.timeouts.unload_s - 1e-9:
+            self._opened = True
+            self.since_s = t_s
+            self.gripper_commands[self.limb_index] = GripperCommand.OPEN
+
     def _tick_release(self, g: GaitInputs) -> None:
         if not self._opened:
-            if g.t_s - self.since_s >= self.timeouts.unload_s - 1e-9:
-                self._opened = True
-                self.since_s = g.t_s
-                self.gripper_commands[self.limb_index] = GripperCommand.OPEN
+            self._open_when_unloaded(g.t_s)
             return
         state = g.grippers[self.limb_index]
         if state is GripperState.OPEN:
@@ -236,7 +240,7 @@ class GaitStateMachine:
     def _release(self, t_s: float, cause: str) -> None:
         self.go(t_s, Phase.RELEASE, cause)
         self._opened = False
-        self._tick_release(GaitInputs(t_s=t_s, grippers=()))  # opens at once when unload_s is 0
+        self._open_when_unloaded(t_s)  # at once when unload_s is 0
 
     def _start_grasp(self) -> None:
         self._retries_left = self.timeouts.grasp_retries

@@ -79,12 +79,14 @@ def test_ik_round_trips_fk_over_the_workspace(model):
         np.testing.assert_allclose(solved[outward], angles[outward], atol=1e-6)
 
 
-def test_single_ik_equals_batched_ik(model):
+def test_single_point_ik_reaches_the_target_by_pinocchios_fk(model):
     rng = np.random.default_rng(1)
-    feet = model.limb_fk("rh", rng.uniform(model.lower_rad[6:9], model.upper_rad[6:9], (20, 3)))
-    batch, _ = model.limb_ik_batch("rh", feet)
-    for k in range(20):
-        np.testing.assert_allclose(model.limb_ik("rh", feet[k]), batch[k], atol=1e-12)
+    joints = random_joints(model, rng)
+    targets = model.feet_in_base(joints)  # Pinocchio
+    for i, limb in enumerate(model.limbs):
+        solved = joints.copy()
+        solved[3 * i:3 * i + 3] = model.limb_ik(limb, targets[i])
+        np.testing.assert_allclose(model.feet_in_base(solved)[i], targets[i], atol=1e-9)
 
 
 def test_nominal_stance_uses_the_knee_up_branch(model):

@@ -22,10 +22,9 @@ def calm(cfg: Config, scale: float = 10.0) -> Config:
                                                  "ang_warn_rad_s2", "ang_slow_rad_s2", "ang_stop_rad_s2")}))
 
 
-def walk_args(*, faults: tuple[str, ...] = (), rate: float | None = None, max_s: float = 1.0) -> argparse.Namespace:
+def walk_args(*, faults: tuple[str, ...] = (), rate: float | None = None) -> argparse.Namespace:
     return argparse.Namespace(planner="ramp", terrain_seed=None, sigma=None, hurst=None, cycles=1, rate=rate,
-                              realtime=False, quiet=True, rerun="off", max_s=max_s, fault=list(faults),
-                              scenario=None)
+                              realtime=False, quiet=True, rerun="off", fault=list(faults), scenario=None)
 
 
 @pytest.fixture(scope="session")

@@ -16,7 +16,7 @@ from tests.hil.conftest import walk_args
 
 
 def run(cfg, *faults: str, max_s: float = 1.0, rate: float | None = 250.0) -> dict:
-    s = hil_walk(cfg, walk_args(faults=faults, rate=rate, max_s=max_s))
+    s = hil_walk(cfg, walk_args(faults=faults, rate=rate), max_s=max_s)
     lim = s["hil"]["limits"]
     assert lim["goals_checked"] > 0 and lim["goals_outside_limits"] == 0, lim["first_outside"]
     assert [f["fault"] for f in s["hil"]["faults_injected"]] == list(faults)

@@ -16,9 +16,8 @@ def _limits_kept(s: dict) -> None:
 
 def test_dynamixel_walk_matches_sim(dxl_cfg):
     # 4.3 s of sim time at the config's 500 Hz: step 0 (lh) swings, grasps and moves the base
-    args = walk_args(max_s=4.3)
-    hil = hil_walk(dxl_cfg, args)
-    sim = simulate(dxl_cfg, walk_args(max_s=4.3))
+    hil = hil_walk(dxl_cfg, walk_args(), max_s=4.3)
+    sim = simulate(dxl_cfg, walk_args(), max_s=4.3)
     assert sim["steps_completed"] == 1  # the reference: one step in 4.3 s
     assert hil["steps_completed"] == sim["steps_completed"]
     assert hil["final_phase"] == sim["final_phase"] and hil["hold_reason"] == ""
@@ -37,7 +36,7 @@ def test_dynamixel_walk_matches_sim(dxl_cfg):
 
 def test_can_walk_stands_and_swings(can_cfg):
     # the CAN variant at its 250 Hz: through release and into the swing, no device fault
-    s = hil_walk(can_cfg, walk_args(max_s=1.0))
+    s = hil_walk(can_cfg, walk_args(), max_s=1.0)
     assert s["hil"]["joints"] == ["mit"]
     phases = [t["to"] for t in s["transitions"]]
     assert phases[:2] == ["release", "swing"] and s["final_phase"] == "swing"

@@ -30,18 +30,9 @@ def test_feet_stay_at_the_measured_anchors_all_along_the_refitted_move(model, pl
     refit = refit_base_move(model, plan, measured, margin_rad=np.radians(2))
     bm = refit.base_move
     anchors = refit.end.feet_world_m
-    # sample it the way the runtime does, at the control rate, between the coarse IK grid points
-    joints, vel, acc = np.zeros(12), np.zeros(12), np.zeros(12)
-    worst = 0.0
-    for t in np.arange(0.0, bm.duration_s, DT):
-        bm.sample_into(t, joints, vel, acc)
-        k = min(int(round(t / bm.dt_s)), len(bm.base_pos_m) - 1)
-        q = model.configuration(joints, bm.base_pos_m[k], bm.base_quat_xyzw[k])
-        if abs(t - k * bm.dt_s) < 1e-9:
-            worst = max(worst, float(np.abs(model.feet_in_world(q) - anchors).max()))
+    # every IK grid sample of the move puts all four feet on their measured anchors (Pinocchio FK)
+    worst = max(float(np.abs(feet_world_along(model, bm, k) - anchors).max()) for k in range(len(bm.joints_rad)))
     assert worst < 1e-9
-    mid = feet_world_along(model, bm, len(bm.joints_rad) // 2)
-    np.testing.assert_allclose(mid, anchors, atol=1e-9)
     # the refit starts exactly at the measured posture: no jump when the base move begins
     np.testing.assert_allclose(model.feet_in_base(bm.joints_rad[0]), measured, atol=1e-9)
 
