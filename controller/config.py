@@ -118,7 +118,7 @@ class RampConfig:
     alpha_fixed: float = num(0.3, "fraction", ge=0.0, le=1.0)
     w_min: float = num(1.2e-3, "m^3 (manipulability sqrt(det(J J^T)))", ge=0.0)
     w_max: float = num(2.5e-3, "m^3 (manipulability sqrt(det(J J^T)))", gt=0.0)
-    sample_dt_s: float = num(0.01, "s", gt=0.0, le=0.1)
+    sample_dt_s: float = num(0.02, "s", gt=0.0, le=0.1)
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,9 @@
 the same quantities at hundreds of samples per step. Because each limb is a serial chain hanging from
 the base, its foot Jacobian J_m,i, its coupling block H_bm,i and its share of H_b depend only on that
 limb's own three joint angles (in the base frame, about the base origin). So this module evaluates them
-for a whole stack of postures with a few numpy operations, from the same Pinocchio model (joint
-placements, axes, link inertias). The results agree with ``RobotModel.dynamics`` to rounding (tested).
+for a whole stack of postures in one compiled loop (:mod:`controller.planning.limbs_kernel`), from the
+same Pinocchio model (joint placements, axes, link inertias). The results agree with
+``RobotModel.dynamics`` to rounding (tested).
 
 Everything here is in the base frame, about the base origin (= the base's centre of mass).
 """
@@ -19,6 +20,7 @@ import numpy as np
 from controller.errors import ModelError
 from controller.robot.describe import JOINT_ROLES, LIMBS
 from controller.robot.model import RobotModel
+from controller.planning.limbs_kernel import chain_terms
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -28,17 +30,14 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LimbKinematics:
-    """One limb at N postures (base frame). Index order: sample, then joint / link, then xyz."""
+    """One limb at N postures (base frame, about the base origin). Index order: sample, then rows, columns."""
 
     theta: np.ndarray  # (N, 3) yaw, pitch, knee
-    joint_pos: np.ndarray  # (N, 3, 3) position of each joint's origin
-    axes: np.ndarray  # (N, 3, 3) unit axis of each joint
-    rot: np.ndarray  # (N, 3, 3, 3) orientation of each link frame
-    com: np.ndarray  # (N, 3, 3) CoM of each link (link l carries joint l's body)
-    inertia: np.ndarray  # (N, 3, 3, 3) rotational inertia of each link about its CoM, base axes
     foot: np.ndarray  # (N, 3)
     J: np.ndarray  # (N, 3, 3) foot linear velocity per joint rate (J_m)
-    Jc: np.ndarray  # (N, 3, 3, 3) link CoM velocity per joint rate: [link, xyz, joint]
+    H_bm: np.ndarray  # (N, 6, 3) [linear; angular] momentum per joint rate
+    H_b: np.ndarray  # (N, 6, 6) the limb's links' share of H_b (base twist -> momentum)
+    mass_moment: np.ndarray  # (N, 3) sum of m_l c_l over the limb's links
 
 
 class LimbChain:
@@ -66,8 +65,7 @@ class LimbChain:
             else:
                 axes.append(np.array(jm.extract().axis, dtype=float))
         self.local_axes = np.array(axes, dtype=float)
-        self._K = np.array([skew(a) for a in self.local_axes])
-        self._K2 = np.einsum("jab,jbc->jac", self._K, self._K)
+        self.local_axes /= np.linalg.norm(self.local_axes, axis=1, keepdims=True)
         self.mass = np.array([pm.inertias[j].mass for j in jids])
         self.lever = np.array([pm.inertias[j].lever for j in jids])
         self.local_inertia = np.array([pm.inertias[j].inertia for j in jids])
@@ -81,58 +79,23 @@ class LimbChain:
 
     # ------------------------------------------------------------------ kinematics
     def kinematics(self, theta: np.ndarray) -> LimbKinematics:
-        """Frames, CoMs, inertias and Jacobians at the (N, 3) joint angles."""
-        th = np.atleast_2d(np.asarray(theta, dtype=float))
-        n = th.shape[0]
-        rot = np.empty((n, 3, 3, 3))
-        pos = np.empty((n, 3, 3))
-        R_prev = np.broadcast_to(np.eye(3), (n, 3, 3))
-        p_prev = np.zeros((n, 3))
-        for j in range(3):
-            s, c = np.sin(th[:, j]), np.cos(th[:, j])
-            Rj = np.eye(3) + s[:, None, None] * self._K[j] + (1.0 - c)[:, None, None] * self._K2[j]
-            p_prev = p_prev + R_prev @ self.place_t[j]
-            R_prev = (R_prev @ self.place_R[j]) @ Rj
-            rot[:, j] = R_prev
-            pos[:, j] = p_prev
-        axes = (rot @ self.local_axes[:, :, None])[..., 0]
-        com = pos + (rot @ self.lever[:, :, None])[..., 0]
-        inertia = rot @ self.local_inertia @ rot.transpose(0, 1, 3, 2)
-        foot = pos[:, 2] + rot[:, 2] @ self.foot_t
-        J = _cross(axes, foot[:, None, :] - pos).transpose(0, 2, 1)  # (N, xyz, joint)
-        # link l's CoM moves with joints j <= l
-        lever = com[:, :, None, :] - pos[:, None, :, :]  # [n, link, joint, xyz]
-        Jc = _cross(axes[:, None, :, :], lever)
-        Jc *= _LOWER[None, :, :, None]
-        Jc = Jc.transpose(0, 1, 3, 2)  # [n, link, xyz, joint]
-        return LimbKinematics(theta=th, joint_pos=pos, axes=axes, rot=rot, com=com, inertia=inertia,
-                              foot=foot, J=J, Jc=Jc)
+        """Foot, Jacobian and inertia terms at the (N, 3) joint angles (compiled: :mod:`.limbs_kernel`)."""
+        th = np.ascontiguousarray(np.atleast_2d(np.asarray(theta, dtype=float)))
+        foot, J, H_bm, H_b, mm = chain_terms(th, self.place_R, self.place_t, self.local_axes, self.lever,
+                                             self.mass, self.local_inertia, self.foot_t)
+        return LimbKinematics(theta=th, foot=foot, J=J, H_bm=H_bm, H_b=H_b, mass_moment=mm)
 
     def coupling(self, k: LimbKinematics) -> np.ndarray:
         """(N, 6, 3) H_bm of this limb: [linear; angular about the base origin] momentum per joint rate."""
-        mJc = k.Jc * self.mass[None, :, None, None]
-        lin = mJc.sum(axis=1)
-        ang = (_skew_stack(k.com) @ mJc).sum(axis=1)
-        # rotational part: link l turns at sum_{j<=l} a_j theta_dot_j
-        ang += (k.inertia @ k.axes.transpose(0, 2, 1)[:, None] * _LOWER[None, :, None, :]).sum(axis=1)
-        return np.concatenate([lin, ang], axis=1)
+        return k.H_bm
 
     def spatial_inertia(self, k: LimbKinematics) -> np.ndarray:
         """(N, 6, 6) this limb's links' share of H_b (base twist -> momentum, base frame, base origin)."""
-        m = self.mass
-        S = _skew_stack(k.com)  # (N, 3, 3, 3)
-        out = np.zeros((k.theta.shape[0], 6, 6))
-        mS = S * m[None, :, None, None]
-        mc = mS.sum(axis=1)
-        out[:, :3, :3] = self.total_mass * np.eye(3)
-        out[:, :3, 3:] = -mc
-        out[:, 3:, :3] = mc
-        out[:, 3:, 3:] = k.inertia.sum(axis=1) - (mS @ S).sum(axis=1)
-        return out
+        return k.H_b
 
     def mass_moment(self, k: LimbKinematics) -> np.ndarray:
         """(N, 3) sum of m_l c_l over the limb's links (for the CoM)."""
-        return np.einsum("l,nla->na", self.mass, k.com)
+        return k.mass_moment
 
     # ------------------------------------------------------------------ inverse kinematics
     def ik(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -176,20 +139,6 @@ class LimbChain:
         dr_dx = cy * dr_dxh - sy * dr_dyh
         dr_dy = sy * dr_dxh + cy * dr_dyh
         return np.stack([k * r * dr_dx, k * r * dr_dy, k * z], axis=1)
-
-
-_LOWER = np.tril(np.ones((3, 3)))  # [link, joint]: link l moves with joints j <= l
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis, broadcasting (np.cross is several times slower on small stacks)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
 
 
 def _skew_stack(v: np.ndarray) -> np.ndarray:

@@ -34,6 +34,7 @@ from scipy.optimize import minimize
 from controller.errors import PlanningError
 from controller.planning.bezier import basis, control_points
 from controller.planning.limbs import LimbChain
+from controller.planning.lrst_kernel import swing_figures
 
 _PEAK_GAIN = 1.0 / (basis(np.array([0.5]))[0, 3] + basis(np.array([0.5]))[0, 4])  # P3=P4 raise -> peak
 
@@ -267,6 +268,13 @@ class SwingProblem:
         self._Th_in = np.concatenate([grad_in[:, None] * self._Wf[0], grad_in[:, None] * self._Wf[1]])  # (6, N)
         self._Th_out = np.zeros((6, n))
         self._Th_out[2], self._Th_out[5] = self._Wf[0], self._Wf[1]
+        pl = self.planar
+        self._geom = np.array([*g.hip_m, g.hip_yaw_rad, *g.coxa_m, g.femur_m, g.tibia_m], float)
+        self._planar_consts = (pl._KX.astype(float), pl._KZ.astype(float), pl._x0.astype(float),
+                               (pl._z0 + pl.hip[2]).astype(float), pl._y.astype(float), pl.mass.astype(float),
+                               np.ascontiguousarray(pl._Krot, dtype=float))
+        self._bounds = np.array([self.lo[0], self.hi[0], self.lo[1], self.hi[1], self.c3_max, self.c3_min])
+        self._Txh, self._Tyh = np.ascontiguousarray(self._Txh), np.ascontiguousarray(self._Tyh)
         self._key: bytes | None = None
         self._val: tuple | None = None
 
@@ -319,125 +327,24 @@ class SwingProblem:
         """One candidate's per-sample figures and, if asked, their exact derivatives w.r.t. x (6,).
 
         Returns f_lin (N-2,), f_ang (N-2,), h (N,), slack (6, N-2) and, with ``jacobian``, the same
-        with a leading axis of 6 (d/dx_j). Forward mode by hand: every value is followed by its tangent
-        (6, ...), through the path (linear in x), the closed-form IK (its derivative is J_m^-1 written
-        out), the link CoMs, the central differences and the norms. The same numbers as :meth:`values`.
+        with a leading axis of 6 (d/dx_j). Forward mode by hand through the path (linear in x), the
+        closed-form IK (its derivative is J_m^-1 written out), the link CoMs, the central differences
+        and the norms, compiled (:mod:`controller.planning.lrst_kernel`). The same numbers as :meth:`values`.
         """
         self.evaluations += 1
-        g = self.chain.geometry
+        x = np.asarray(x, float)
         q = np.empty((3, 2))
         q[:, 0], q[:, 1] = x[:3] @ self.R, x[3:] @ self.R
         p = self._fixed_b + q @ self._Wf  # (3, N) base frame
-        # --- closed-form IK (as LimbChain.ik), with tangents
-        cy, sy = np.cos(g.hip_yaw_rad), np.sin(g.hip_yaw_rad)
-        dx, dy = p[0] - g.hip_m[0], p[1] - g.hip_m[1]
-        x_h, y_h = cy * dx + sy * dy, cy * dy - sy * dx
-        rho2 = x_h * x_h + y_h * y_h
-        a_y = g.coxa_m[1]
-        rr = np.sqrt(np.maximum(rho2 - a_y * a_y, 1e-12))
-        yaw = np.arctan2(y_h, x_h) - np.arctan2(a_y, rr)
-        r = rr - g.coxa_m[0]
-        z = p[2] - g.hip_m[2] - g.coxa_m[2]
-        L2, L3 = g.femur_m, g.tibia_m
-        c3 = (r * r + z * z - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
-        ck = np.clip(c3, -1.0, 1.0)
-        sk = -np.sqrt(1.0 - ck * ck)  # knee <= 0
-        knee = -np.arccos(ck)
-        pitch = np.arctan2(z, r) - np.arctan2(L3 * sk, L2 + L3 * ck)
-        psi = g.hip_yaw_rad + yaw
-        cp, sp = np.cos(psi), np.sin(psi)
-        c1, s1 = np.cos(pitch), np.sin(pitch)
-        c12, s12 = c1 * ck - s1 * sk, s1 * ck + c1 * sk
+        f_lin, f_ang, slack, Tf_lin, Tf_ang, Ts = swing_figures(
+            p, self._Txh, self._Tyh, self._Tz, self._geom, *self._planar_consts, self.dt, self._bounds,
+            bool(jacobian))
         h, inside = self._height((self.fixed + self._Wf.T @ x.reshape(2, 3)).reshape(1, -1, 3))
         h, inside = h[0], inside[0]
-        th0, th1 = (yaw + np.pi) % (2 * np.pi) - np.pi, pitch
-        i = slice(1, -1)
-        slack = np.stack([th0[i] - self.lo[0], self.hi[0] - th0[i], th1[i] - self.lo[1], self.hi[1] - th1[i],
-                          self.c3_max - c3[i], c3[i] - self.c3_min])
         if not jacobian:
-            f_lin, f_ang, _ = self._rates(yaw, pitch, knee, cp, sp, c1, s1, c12, s12, None)
             return f_lin, f_ang, h, slack
-        Txh, Tyh, Tz = self._Txh, self._Tyh, self._Tz
-        Trr = (x_h * Txh + y_h * Tyh) / rr
-        Tyaw = (x_h * Tyh - y_h * Txh + a_y * Trr) / rho2
-        Tc3 = (r * Trr + z * Tz) / (L2 * L3)
-        reach = np.abs(c3) < 1.0
-        Tknee = Tc3 * np.where(reach, 1.0 / np.sqrt(np.where(reach, 1.0 - c3 * c3, 1.0)), 0.0)
-        den = L2 * L2 + L3 * L3 + 2.0 * L2 * L3 * ck
-        Tpitch = (r * Tz - z * Trr) / (r * r + z * z) - (L3 * (L2 * ck + L3) / den) * Tknee
-        f_lin, f_ang, (Tf_lin, Tf_ang) = self._rates(yaw, pitch, knee, cp, sp, c1, s1, c12, s12,
-                                                     (Tyaw, Tpitch, Tknee))
         Th = np.where(inside, self._Th_in, self._Th_out)
-        Ts = np.stack([Tyaw[:, i], -Tyaw[:, i], Tpitch[:, i], -Tpitch[:, i], -Tc3[:, i], Tc3[:, i]], axis=1)
         return f_lin, f_ang, h, slack, Tf_lin, Tf_ang, Th, Ts
-
-    def _rates(self, t0, t1, t2, cp, sp, c1, s1, c12, s12, tangents):
-        """|dL_lin/dt|, |dL_ang/dt| at the interior samples (PlanarLimb.rates, one path) and, given the
-        joint-angle tangents (3 x (6, N)), theirs (6, N-2)."""
-        pl, dt = self.planar, self.dt
-        F = np.stack([c1, s1, c12, s12])  # (4, N)
-        X = pl._KX @ F + pl._x0[:, None]  # (3 links, N) yaw frame
-        Z = pl._KZ @ F + (pl._z0 + pl.hip[2])[:, None]
-        Y = pl._y[:, None]
-        com = np.stack([X * cp - Y * sp + pl.hip[0], X * sp + Y * cp + pl.hip[1], Z])  # (3 xyz, 3 links, N)
-        mk = (pl.mass / dt ** 2)[:, None]
-        cdd = (com[..., 2:] + com[..., :-2] - 2.0 * com[..., 1:-1]) * mk
-        ci = com[..., 1:-1]
-        lin = cdd.sum(axis=1)
-        ang = np.stack([ci[1] * cdd[2] - ci[2] * cdd[1], ci[2] * cdd[0] - ci[0] * cdd[2],
-                        ci[0] * cdd[1] - ci[1] * cdd[0]]).sum(axis=1)
-        # rotational part (PlanarLimb.rates): features of the joint rates, then base axes
-        th = np.stack([t0, t1, t2])
-        w = np.zeros((3, th.shape[1]))
-        w[:, 1:-1] = (th[:, 2:] - th[:, :-2]) / (2.0 * dt)
-        w0, w1, w12 = w[0], w[1], w[1] + w[2]
-        cs = np.stack([c1, c12])
-        ss = np.stack([s1, s12])
-        wy = np.stack([w1, w12])
-        wc, ws = w0 * cs, w0 * ss
-        feats = np.concatenate([w0[None], np.stack([wc * cs - ws * ss, 2.0 * ws * cs, ws, wc, -wy * cs, -wy * ss, -wy],
-                                                   axis=1).reshape(14, -1)])  # [w0, link 1 (7), link 2 (7)]
-        hy = pl._Krot @ feats  # (3, N)
-        hb = np.stack([hy[0] * cp - hy[1] * sp, hy[0] * sp + hy[1] * cp, hy[2]])
-        ang = ang + (hb[:, 2:] - hb[:, :-2]) / (2.0 * dt)
-        f_lin = np.sqrt((lin * lin).sum(axis=0))
-        f_ang = np.sqrt((ang * ang).sum(axis=0))
-        if tangents is None:
-            return f_lin, f_ang, None
-        T0, T1, T2 = tangents
-        T12 = T1 + T2
-        Tcp, Tsp = -sp * T0, cp * T0
-        TF = np.stack([-s1 * T1, c1 * T1, -s12 * T12, c12 * T12], axis=1)  # (6, 4, N)
-        TX = pl._KX @ TF  # (6, 3, N)
-        TZ = pl._KZ @ TF
-        Tcom = np.stack([TX * cp + X * Tcp[:, None] - Y * Tsp[:, None],
-                         TX * sp + X * Tsp[:, None] + Y * Tcp[:, None], TZ], axis=1)  # (6, 3, 3, N)
-        Tcdd = (Tcom[..., 2:] + Tcom[..., :-2] - 2.0 * Tcom[..., 1:-1]) * mk
-        Tci = Tcom[..., 1:-1]
-        Tlin = Tcdd.sum(axis=2)
-        Tang = np.stack([Tci[:, 1] * cdd[2] + ci[1] * Tcdd[:, 2] - Tci[:, 2] * cdd[1] - ci[2] * Tcdd[:, 1],
-                         Tci[:, 2] * cdd[0] + ci[2] * Tcdd[:, 0] - Tci[:, 0] * cdd[2] - ci[0] * Tcdd[:, 2],
-                         Tci[:, 0] * cdd[1] + ci[0] * Tcdd[:, 1] - Tci[:, 1] * cdd[0] - ci[1] * Tcdd[:, 0]],
-                        axis=1).sum(axis=2)
-        Tth = np.stack([T0, T1, T2], axis=1)  # (6, 3, N)
-        Tw = np.zeros(Tth.shape)
-        np.subtract(Tth[..., 2:], Tth[..., :-2], out=Tw[..., 1:-1])
-        Tw *= 0.5 / dt
-        Tw0, Twy = Tw[:, 0], np.stack([Tw[:, 1], Tw[:, 1] + Tw[:, 2]], axis=1)  # (6, N), (6, 2, N)
-        Tcs = np.stack([-s1 * T1, -s12 * T12], axis=1)
-        Tss = np.stack([c1 * T1, c12 * T12], axis=1)
-        Twc = Tw0[:, None] * cs + w0 * Tcs
-        Tws = Tw0[:, None] * ss + w0 * Tss
-        Tfe = np.stack([Twc * cs + wc * Tcs - Tws * ss - ws * Tss, 2.0 * (Tws * cs + ws * Tcs), Tws, Twc,
-                        -(Twy * cs + wy * Tcs), -(Twy * ss + wy * Tss), -Twy], axis=2).reshape(6, 14, -1)
-        Tfeats = np.concatenate([Tw0[:, None], Tfe], axis=1)  # [w0, link 1 (7), link 2 (7)]
-        Thy = pl._Krot @ Tfeats  # (6, 3, N)
-        Thb = np.stack([Thy[:, 0] * cp + hy[0] * Tcp - Thy[:, 1] * sp - hy[1] * Tsp,
-                        Thy[:, 0] * sp + hy[0] * Tsp + Thy[:, 1] * cp + hy[1] * Tcp, Thy[:, 2]], axis=1)
-        Tang = Tang + (Thb[..., 2:] - Thb[..., :-2]) / (2.0 * dt)
-        Tf_lin = (lin * Tlin).sum(axis=1) / np.maximum(f_lin, 1e-300)
-        Tf_ang = (ang * Tang).sum(axis=1) / np.maximum(f_ang, 1e-300)
-        return f_lin, f_ang, (Tf_lin, Tf_ang)
 
     # ------------------------------------------------------------------ the epigraph NLP
     def _parts(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -468,7 +375,7 @@ class SwingProblem:
 
 _PASSES = 4  # SLSQP runs, each with the rate constraints near the current peaks (plus the earlier ones)
 _KEEP = 0.5  # local peaks of a rate at least this fraction of its max are kept as constraints ...
-_HALF_WIDTH = 6  # ... with this many samples either side (fewer constraints: SLSQP's QP costs ~m^2)
+_HALF_WIDTH = 3  # ... with this many samples either side (fewer constraints: SLSQP's QP costs ~m^2)
 _EPI_TOL = 1e-4  # a left-out sample may exceed the epigraph bound by this fraction before it is added
 
 

@@ -22,6 +22,7 @@ from controller.planning.baseline import baseline_swing
 from controller.planning.bezier import SwingCurve
 from controller.planning.foothold import resting_height_m
 from controller.planning.geometry import quat_to_rot
+from controller.planning import limbs_kernel, lrst_kernel
 from controller.planning.limbs import RobotTerms
 from controller.planning.lrst import LrstWeights, SwingProblem, chord_height, optimize_swing
 from controller.planning.momentum import AlphaRule, distribute
@@ -51,7 +52,7 @@ class PlannerParams:
     alpha_fixed: float = 0.3
     w_min: float = 1.2e-3
     w_max: float = 2.5e-3
-    sample_dt_s: float = 0.01  # LRST cost sampling
+    sample_dt_s: float = 0.02  # LRST cost sampling
     joint_margin_rad: float = math.radians(2.0)
     dt_s: float = 0.002  # control period: the trajectories' setpoint spacing
     gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81e-6)
@@ -131,6 +132,15 @@ def _rot_log_batch(R: np.ndarray) -> np.ndarray:
     return v * k[:, None]
 
 
+def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """u x v over the last axis (np.cross's generality costs ~30 us a call here)."""
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
+    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
+    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    return out
+
+
 def gia_margins(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com_acc_m_s2: np.ndarray,
                 gravity_m_s2: np.ndarray, mass_kg: float, holding_force_n: float) -> np.ndarray:
     """:func:`controller.stability.gia_margin` for many instants at once (same definition; tested equal).
@@ -148,9 +158,9 @@ def gia_margins(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com
         a, b = idx[k], idx[(k + 1) % idx.size]
         if idx.size == 2 and k == 1:
             a, b = idx[1], idx[0]
-        nv = np.cross(com_m - feet_m[a], com_m - feet_m[b])
-        nn = np.linalg.norm(nv, axis=1)
-        moment = sum(float(hold @ np.cross(feet_m[b] - feet_m[j], feet_m[a] - feet_m[j]))
+        nv = _cross_rows(com_m - feet_m[a], com_m - feet_m[b])
+        nn = np.sqrt(np.einsum("na,na->n", nv, nv))
+        moment = sum(float(hold @ _cross_rows(feet_m[b] - feet_m[j], feet_m[a] - feet_m[j]))
                      for j in idx if j != a and j != b)
         with np.errstate(divide="ignore", invalid="ignore"):
             m = np.abs(moment / (mass_kg * nn)) - np.einsum("na,na->n", a_gi, nv) / nn
@@ -184,6 +194,7 @@ class _PlannerBase(ABC):
         self.face = lower_face_points(model.base_box_m, model.base_low_m)
         self.M = model.total_mass_kg
         self.g = np.asarray(params.gravity_m_s2, float)
+        limbs_kernel.warm_up()  # compiled kernels load now, not on the first step's deadline
 
     # ------------------------------------------------------------------ the step
     def plan(self, start: StanceState, limb: str) -> StepPlan:
@@ -284,7 +295,7 @@ class _PlannerBase(ABC):
             for j, ch in enumerate(self.terms.chains):
                 L += np.einsum("nab,nb->na", ch.coupling(kins[j]), qd[:, 3 * j:3 * j + 3])
             lin_w = np.einsum("nab,nb->na", R, L[:, :3])
-            ang_w = np.einsum("nab,nb->na", R, L[:, 3:] - np.cross(com_b, L[:, :3]))
+            ang_w = np.einsum("nab,nb->na", R, L[:, 3:] - _cross_rows(com_b, L[:, :3]))
             dlin = np.gradient(lin_w, tt, axis=0)
             dang = np.gradient(ang_w, tt, axis=0)
             rates_out.append((float(np.linalg.norm(dlin, axis=1).max()), float(np.linalg.norm(dang, axis=1).max())))
@@ -304,6 +315,7 @@ class RampPlanner(_PlannerBase):
         self.weights = LrstWeights(params.c1, params.c2, params.c3, params.step_height_m)
         self.alpha = AlphaRule(params.alpha_mode, params.alpha_fixed, params.w_min, params.w_max)
         self._warm: dict[int, np.ndarray] = {}
+        lrst_kernel.warm_up()
 
     def _swing(self, start: StanceState, R0: np.ndarray, feet: np.ndarray, i: int, foothold: np.ndarray,
                t: np.ndarray) -> _Swing:

@@ -200,3 +200,22 @@ def test_closed_form_rates_equal_the_link_by_link_formula(terms, stance):
         ref_lin, ref_ang = _rates_reference(PlanarLimb(terms.chains[i]), theta, pb.dt)
         np.testing.assert_allclose(lin, ref_lin, rtol=0, atol=1e-9 * np.abs(ref_lin).max())
         np.testing.assert_allclose(ang, ref_ang, rtol=0, atol=1e-9 * np.abs(ref_ang).max())
+
+
+@pytest.mark.parametrize("limb", ["lf", "rh"])
+def test_lrst_at_the_configured_sampling_finds_the_optimum_of_twice_as_fine_a_grid(model, terms, stance, limb):
+    """The config samples the swing every 20 ms (88 samples, half the public C++ code's 176) for speed:
+    both optimum swings, judged on a 2.5 ms grid, cost the same to within 0.5 %."""
+    from controller.config import load_config
+
+    feet, _ = stance
+    i = model.limb_index(limb)
+    dt = load_config().ramp.sample_dt_s
+    w = LrstWeights(7.0, 1.75, 30.0, 0.04)
+    make = lambda sample_dt: SwingProblem(terms.chains[i], np.zeros(3), np.eye(3), feet[i], feet[i] + [0.08, 0, 0],
+                                          1.75, sample_dt, w, MARGIN)
+    fine = make(0.0025)
+    coarse, ref = optimize_swing(make(dt)), optimize_swing(make(dt / 2))
+    assert dt >= 0.02
+    assert fine.true_cost(coarse.free_m) == pytest.approx(fine.true_cost(ref.free_m), rel=5e-3)
+    assert fine.figures(coarse.free_m)[2] == pytest.approx(0.04, abs=2e-3)

@@ -1,0 +1,226 @@
+"""The LRST cost's inner loop compiled (numba): one swing candidate's sampled figures and their derivatives.
+
+:meth:`controller.planning.lrst.SwingProblem.evaluate` is what SLSQP calls ~20 times per swing; written
+as whole-array numpy it is ~150 small operations over (6, 3, 3, N) tangents, and numpy's per-call
+overhead, not arithmetic, set its ~0.9 ms. Here the same formulas run as one loop over the samples
+(forward mode by hand: every value followed by its 6 tangents d/dx_j). The batched numpy evaluation
+(:meth:`SwingProblem.values`, :class:`controller.planning.lrst.PlanarLimb`) stays the reference the
+tests hold this against, with central differences for the tangents.
+
+Compiled on first use and cached next to this file (``cache=True``), so a new process loads it in
+~0.1 s instead of compiling again.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def swing_figures(p, tx_h, ty_h, tz, geom, KX, KZ, x0, z0, ycom, mass, Krot, dt, bounds, jac):  # pragma: no cover
+    """Per-sample figures of one foot path and (with ``jac``) their tangents.
+
+    p (3, N): foot samples in the base frame; tx_h, ty_h, tz (6, N): tangents of the hip-frame x, y and
+    of z w.r.t. the 6 free coordinates (constant: the path is linear in them). geom: hip x, y, z, hip
+    yaw, coxa x, y, z, femur, tibia. KX, KZ (3, 4), x0, z0, ycom (3,): the links' planar CoM forms (see
+    PlanarLimb); mass (3,); Krot (3, 15) rotational momentum features; bounds: yaw lo, hi, pitch lo,
+    hi, knee cosine max, min.
+
+    Returns f_lin, f_ang (N-2,), slack (6, N-2), Tf_lin, Tf_ang (6, N-2), Ts (6, 6, N-2) (tangent,
+    bound, sample); the tangents are zeros when not asked for.
+    """
+    n = p.shape[1]
+    ni = n - 2
+    hx, hy, hz, hip_yaw, ax, ay, az, L2, L3 = (geom[0], geom[1], geom[2], geom[3], geom[4], geom[5],
+                                               geom[6], geom[7], geom[8])
+    cy, sy = math.cos(hip_yaw), math.sin(hip_yaw)
+    nt = 6 if jac else 0
+    com = np.empty((n, 3, 3))  # [sample, xyz, link]
+    Tcom = np.zeros((n, 6, 3, 3))
+    th = np.empty((n, 3))  # yaw (unwrapped), pitch, knee
+    Tth = np.zeros((n, 6, 3))
+    trig = np.empty((n, 6))  # c1, s1, c12, s12, cos psi, sin psi
+    c3s = np.empty(n)
+    Tc3s = np.zeros((n, 6))
+    F = np.empty(4)
+    TF = np.empty(4)
+    for k in range(n):
+        dx, dy = p[0, k] - hx, p[1, k] - hy
+        x_h, y_h = cy * dx + sy * dy, cy * dy - sy * dx
+        rho2 = x_h * x_h + y_h * y_h
+        rr = math.sqrt(max(rho2 - ay * ay, 1e-12))
+        yaw = math.atan2(y_h, x_h) - math.atan2(ay, rr)
+        r = rr - ax
+        z = p[2, k] - hz - az
+        c3 = (r * r + z * z - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
+        ck = min(max(c3, -1.0), 1.0)
+        sk = -math.sqrt(1.0 - ck * ck)
+        knee = -math.acos(ck)
+        pitch = math.atan2(z, r) - math.atan2(L3 * sk, L2 + L3 * ck)
+        psi = hip_yaw + yaw
+        cp, sp = math.cos(psi), math.sin(psi)
+        c1, s1 = math.cos(pitch), math.sin(pitch)
+        c12, s12 = c1 * ck - s1 * sk, s1 * ck + c1 * sk
+        th[k, 0], th[k, 1], th[k, 2] = yaw, pitch, knee
+        trig[k, 0], trig[k, 1], trig[k, 2], trig[k, 3], trig[k, 4], trig[k, 5] = c1, s1, c12, s12, cp, sp
+        c3s[k] = c3
+        F[0], F[1], F[2], F[3] = c1, s1, c12, s12
+        for l in range(3):
+            X = x0[l] + KX[l, 0] * F[0] + KX[l, 1] * F[1] + KX[l, 2] * F[2] + KX[l, 3] * F[3]
+            Z = z0[l] + KZ[l, 0] * F[0] + KZ[l, 1] * F[1] + KZ[l, 2] * F[2] + KZ[l, 3] * F[3]
+            Y = ycom[l]
+            com[k, 0, l] = X * cp - Y * sp + hx
+            com[k, 1, l] = X * sp + Y * cp + hy
+            com[k, 2, l] = Z
+        if nt == 0:
+            continue
+        reach = abs(c3) < 1.0
+        dknee = 1.0 / math.sqrt(1.0 - c3 * c3) if reach else 0.0
+        den = L2 * L2 + L3 * L3 + 2.0 * L2 * L3 * ck
+        kp = L3 * (L2 * ck + L3) / den
+        for j in range(6):
+            Trr = (x_h * tx_h[j, k] + y_h * ty_h[j, k]) / rr
+            Tyaw = (x_h * ty_h[j, k] - y_h * tx_h[j, k] + ay * Trr) / rho2
+            Tc3 = (r * Trr + z * tz[j, k]) / (L2 * L3)
+            Tknee = Tc3 * dknee
+            Tpitch = (r * tz[j, k] - z * Trr) / (r * r + z * z) - kp * Tknee
+            Tth[k, j, 0], Tth[k, j, 1], Tth[k, j, 2] = Tyaw, Tpitch, Tknee
+            Tc3s[k, j] = Tc3
+            T12 = Tpitch + Tknee
+            TF[0], TF[1], TF[2], TF[3] = -s1 * Tpitch, c1 * Tpitch, -s12 * T12, c12 * T12
+            Tcp, Tsp = -sp * Tyaw, cp * Tyaw
+            for l in range(3):
+                X = x0[l] + KX[l, 0] * F[0] + KX[l, 1] * F[1] + KX[l, 2] * F[2] + KX[l, 3] * F[3]
+                TX = KX[l, 0] * TF[0] + KX[l, 1] * TF[1] + KX[l, 2] * TF[2] + KX[l, 3] * TF[3]
+                TZ = KZ[l, 0] * TF[0] + KZ[l, 1] * TF[1] + KZ[l, 2] * TF[2] + KZ[l, 3] * TF[3]
+                Y = ycom[l]
+                Tcom[k, j, 0, l] = TX * cp + X * Tcp - Y * Tsp
+                Tcom[k, j, 1, l] = TX * sp + X * Tsp + Y * Tcp
+                Tcom[k, j, 2, l] = TZ
+    # rotational momentum of the links (base axes) from the joint rates; zero at the ends (at rest)
+    hb = np.zeros((n, 3))
+    Thb = np.zeros((n, 6, 3))
+    feats = np.empty(15)
+    Tfe = np.empty(15)
+    inv2dt = 0.5 / dt
+    for k in range(1, n - 1):
+        w0 = (th[k + 1, 0] - th[k - 1, 0]) * inv2dt
+        w1 = (th[k + 1, 1] - th[k - 1, 1]) * inv2dt
+        w12 = w1 + (th[k + 1, 2] - th[k - 1, 2]) * inv2dt
+        c1, s1, c12, s12, cp, sp = trig[k, 0], trig[k, 1], trig[k, 2], trig[k, 3], trig[k, 4], trig[k, 5]
+        feats[0] = w0
+        for m in range(2):
+            c, s, wy = (c1, s1, w1) if m == 0 else (c12, s12, w12)
+            wc, ws = w0 * c, w0 * s
+            b = 1 + 7 * m
+            feats[b], feats[b + 1], feats[b + 2], feats[b + 3] = wc * c - ws * s, 2.0 * ws * c, ws, wc
+            feats[b + 4], feats[b + 5], feats[b + 6] = -wy * c, -wy * s, -wy
+        hy0 = hy1 = hy2 = 0.0
+        for f in range(15):
+            hy0 += Krot[0, f] * feats[f]
+            hy1 += Krot[1, f] * feats[f]
+            hy2 += Krot[2, f] * feats[f]
+        hb[k, 0], hb[k, 1], hb[k, 2] = hy0 * cp - hy1 * sp, hy0 * sp + hy1 * cp, hy2
+        for j in range(nt):
+            Tw0 = (Tth[k + 1, j, 0] - Tth[k - 1, j, 0]) * inv2dt
+            Tw1 = (Tth[k + 1, j, 1] - Tth[k - 1, j, 1]) * inv2dt
+            Tw12 = Tw1 + (Tth[k + 1, j, 2] - Tth[k - 1, j, 2]) * inv2dt
+            T1, T12 = Tth[k, j, 1], Tth[k, j, 1] + Tth[k, j, 2]
+            Tyaw = Tth[k, j, 0]
+            Tfe[0] = Tw0
+            for m in range(2):
+                if m == 0:
+                    c, s, wy, Twy, Tc, Ts_ = c1, s1, w1, Tw1, -s1 * T1, c1 * T1
+                else:
+                    c, s, wy, Twy, Tc, Ts_ = c12, s12, w12, Tw12, -s12 * T12, c12 * T12
+                wc, ws = w0 * c, w0 * s
+                Twc, Tws = Tw0 * c + w0 * Tc, Tw0 * s + w0 * Ts_
+                b = 1 + 7 * m
+                Tfe[b] = Twc * c + wc * Tc - Tws * s - ws * Ts_
+                Tfe[b + 1] = 2.0 * (Tws * c + ws * Tc)
+                Tfe[b + 2], Tfe[b + 3] = Tws, Twc
+                Tfe[b + 4] = -(Twy * c + wy * Tc)
+                Tfe[b + 5] = -(Twy * s + wy * Ts_)
+                Tfe[b + 6] = -Twy
+            Thy0 = Thy1 = Thy2 = 0.0
+            for f in range(15):
+                Thy0 += Krot[0, f] * Tfe[f]
+                Thy1 += Krot[1, f] * Tfe[f]
+                Thy2 += Krot[2, f] * Tfe[f]
+            Tcp, Tsp = -sp * Tyaw, cp * Tyaw
+            Thb[k, j, 0] = Thy0 * cp + hy0 * Tcp - Thy1 * sp - hy1 * Tsp
+            Thb[k, j, 1] = Thy0 * sp + hy0 * Tsp + Thy1 * cp + hy1 * Tcp
+            Thb[k, j, 2] = Thy2
+    f_lin = np.empty(ni)
+    f_ang = np.empty(ni)
+    slack = np.empty((6, ni))
+    Tf_lin = np.zeros((6, ni))
+    Tf_ang = np.zeros((6, ni))
+    Ts = np.zeros((6, 6, ni))
+    inv_dt2 = 1.0 / (dt * dt)
+    cdd = np.empty((3, 3))
+    for i in range(ni):
+        k = i + 1
+        lin0 = lin1 = lin2 = 0.0
+        ang0 = (hb[k + 1, 0] - hb[k - 1, 0]) * inv2dt
+        ang1 = (hb[k + 1, 1] - hb[k - 1, 1]) * inv2dt
+        ang2 = (hb[k + 1, 2] - hb[k - 1, 2]) * inv2dt
+        for l in range(3):
+            mk = mass[l] * inv_dt2
+            for a in range(3):
+                cdd[a, l] = (com[k + 1, a, l] + com[k - 1, a, l] - 2.0 * com[k, a, l]) * mk
+            lin0 += cdd[0, l]
+            lin1 += cdd[1, l]
+            lin2 += cdd[2, l]
+            ang0 += com[k, 1, l] * cdd[2, l] - com[k, 2, l] * cdd[1, l]
+            ang1 += com[k, 2, l] * cdd[0, l] - com[k, 0, l] * cdd[2, l]
+            ang2 += com[k, 0, l] * cdd[1, l] - com[k, 1, l] * cdd[0, l]
+        fl = math.sqrt(lin0 * lin0 + lin1 * lin1 + lin2 * lin2)
+        fa = math.sqrt(ang0 * ang0 + ang1 * ang1 + ang2 * ang2)
+        f_lin[i], f_ang[i] = fl, fa
+        yw = (th[k, 0] + math.pi) % (2.0 * math.pi) - math.pi
+        slack[0, i] = yw - bounds[0]
+        slack[1, i] = bounds[1] - yw
+        slack[2, i] = th[k, 1] - bounds[2]
+        slack[3, i] = bounds[3] - th[k, 1]
+        slack[4, i] = bounds[4] - c3s[k]
+        slack[5, i] = c3s[k] - bounds[5]
+        fl = max(fl, 1e-300)
+        fa = max(fa, 1e-300)
+        for j in range(nt):
+            Tl0 = Tl1 = Tl2 = 0.0
+            Ta0 = (Thb[k + 1, j, 0] - Thb[k - 1, j, 0]) * inv2dt
+            Ta1 = (Thb[k + 1, j, 1] - Thb[k - 1, j, 1]) * inv2dt
+            Ta2 = (Thb[k + 1, j, 2] - Thb[k - 1, j, 2]) * inv2dt
+            for l in range(3):
+                mk = mass[l] * inv_dt2
+                t0 = (Tcom[k + 1, j, 0, l] + Tcom[k - 1, j, 0, l] - 2.0 * Tcom[k, j, 0, l]) * mk
+                t1 = (Tcom[k + 1, j, 1, l] + Tcom[k - 1, j, 1, l] - 2.0 * Tcom[k, j, 1, l]) * mk
+                t2 = (Tcom[k + 1, j, 2, l] + Tcom[k - 1, j, 2, l] - 2.0 * Tcom[k, j, 2, l]) * mk
+                Tl0 += t0
+                Tl1 += t1
+                Tl2 += t2
+                c0, c1_, c2 = com[k, 0, l], com[k, 1, l], com[k, 2, l]
+                e0, e1, e2 = Tcom[k, j, 0, l], Tcom[k, j, 1, l], Tcom[k, j, 2, l]
+                Ta0 += e1 * cdd[2, l] + c1_ * t2 - e2 * cdd[1, l] - c2 * t1
+                Ta1 += e2 * cdd[0, l] + c2 * t0 - e0 * cdd[2, l] - c0 * t2
+                Ta2 += e0 * cdd[1, l] + c0 * t1 - e1 * cdd[0, l] - c1_ * t0
+            Tf_lin[j, i] = (lin0 * Tl0 + lin1 * Tl1 + lin2 * Tl2) / fl
+            Tf_ang[j, i] = (ang0 * Ta0 + ang1 * Ta1 + ang2 * Ta2) / fa
+            Ty, Tp, Tc = Tth[k, j, 0], Tth[k, j, 1], Tc3s[k, j]
+            Ts[j, 0, i], Ts[j, 1, i], Ts[j, 2, i] = Ty, -Ty, Tp
+            Ts[j, 3, i], Ts[j, 4, i], Ts[j, 5, i] = -Tp, -Tc, Tc
+    return f_lin, f_ang, slack, Tf_lin, Tf_ang, Ts
+
+
+def warm_up() -> None:
+    """Load (or compile) the kernel now, so a planner's first swing does not pay for it."""
+    n = 8
+    p = np.tile(np.array([[0.15], [0.1], [-0.08]]), (1, n))
+    t = np.full((6, n), 0.1)
+    swing_figures(p, t, t.copy(), t.copy(), np.array([0.05, 0.05, 0.0, 0.8, 0.02, 0.01, 0.0, 0.07, 0.1]),
+                  np.ones((3, 4)), np.ones((3, 4)), np.zeros(3), np.zeros(3), np.zeros(3), np.ones(3),
+                  np.ones((3, 15)), 0.02, np.zeros(6), True)
