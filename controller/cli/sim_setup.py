@@ -15,23 +15,33 @@ from controller.terrain import HeightMap
 
 if TYPE_CHECKING:  # pragma: no cover
     from sim.backend import ImuParams, SimBackend
+    from sim.process import ProcessTruth, SimProcessBackend, SimSpec
     from sim.truth import GroundTruth
     from sim.world import Spawn, World, WorldParams
 
 
 @dataclass(frozen=True)
 class SimSetup:
-    """What :func:`build_sim` returns: the backend the controller drives, and what only evaluation sees."""
+    """What :func:`build_sim` returns: the backend the controller drives, and what only evaluation sees.
 
-    backend: "SimBackend"
-    truth: "GroundTruth"
+    With the world in its own process (``build_sim(..., process=True)``) ``world`` is None: the world
+    lives in the child, ``backend`` is a :class:`sim.process.SimProcessBackend` and ``truth`` its
+    :class:`sim.process.ProcessTruth`.
+    """
+
+    backend: "SimBackend | SimProcessBackend"
+    truth: "GroundTruth | ProcessTruth"
     terrain: HeightMap
-    world: "World"
+    world: "World | None"
 
     @property
     def spawn(self) -> "Spawn":
         """The initial stance: base pose in the world (URDF base frame), joint angles, feet."""
-        return self.world.spawn
+        return self.backend.spawn
+
+    @property
+    def in_process(self) -> bool:
+        return self.world is not None
 
 
 def world_params(cfg: Config) -> "WorldParams":
@@ -72,11 +82,28 @@ def terrain_of(cfg: Config, *, seed: int | None = None, sigma_m: float | None = 
                              seed=t.seed if seed is None else seed)
 
 
+def sim_spec(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | None = None,
+             hurst: float | None = None, terrain: HeightMap | None = None,
+             spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
+             grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
+             record_truth: bool = True) -> "SimSpec":
+    """The picklable recipe of the simulated robot :func:`build_sim` builds (arguments as there)."""
+    from sim.process import SimSpec
+
+    hm = terrain if terrain is not None else terrain_of(cfg, seed=terrain_seed, sigma_m=sigma_m, hurst=hurst)
+    st = cfg.stance
+    seed = (cfg.sim.terrain.seed if terrain_seed is None else terrain_seed) if imu_seed is None else imu_seed
+    return SimSpec(terrain=hm, world=world_params(cfg), imu=imu_params(cfg, seed=seed),
+                   spawn_xy_m=tuple(spawn_xy_m), spawn_yaw_rad=spawn_yaw_rad, foot_x_m=st.foot_x_m,
+                   foot_y_m=st.foot_y_m, height_m=st.height_m, grasped=grasped, truth_every=truth_every,
+                   record_truth=record_truth)
+
+
 def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | None = None,
               hurst: float | None = None, terrain: HeightMap | None = None,
               spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
               grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
-              record_truth: bool = True) -> SimSetup:
+              record_truth: bool = True, process: bool = False) -> SimSetup:
     """The simulated robot on its asteroid, ready for ``backend.open(1 / cfg.loop.rate_hz)``.
 
     Args:
@@ -87,20 +114,16 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
         imu_seed: seed of the IMU noise (default: the terrain seed).
         truth_every: record ground truth every this many control periods.
         record_truth: False leaves the truth at its first sample (benchmarks of the backend alone).
+        process: host the world in its own process (:mod:`sim.process`), for a loop paced to
+            wall-clock; the same commands give the same states as in-process.
     """
-    from sim.backend import SimBackend
-    from sim.truth import GroundTruth
-    from sim.world import World
+    spec = sim_spec(cfg, terrain_seed=terrain_seed, sigma_m=sigma_m, hurst=hurst, terrain=terrain,
+                    spawn_xy_m=spawn_xy_m, spawn_yaw_rad=spawn_yaw_rad, grasped=grasped, imu_seed=imu_seed,
+                    truth_every=truth_every, record_truth=record_truth)
+    if process:
+        from sim.process import SimProcessBackend
 
-    hm = terrain if terrain is not None else terrain_of(cfg, seed=terrain_seed, sigma_m=sigma_m, hurst=hurst)
-    st = cfg.stance
-    world = World(hm, world_params(cfg), spawn_xy_m=spawn_xy_m, spawn_yaw_rad=spawn_yaw_rad,
-                  foot_x_m=st.foot_x_m, foot_y_m=st.foot_y_m, height_m=st.height_m, grasped=grasped)
-    try:
-        truth = GroundTruth(world, every=truth_every)
-        seed = (cfg.sim.terrain.seed if terrain_seed is None else terrain_seed) if imu_seed is None else imu_seed
-        backend = SimBackend(world, imu_params(cfg, seed=seed), on_period=truth.record if record_truth else None)
-    except BaseException:
-        world.close()
-        raise
-    return SimSetup(backend=backend, truth=truth, terrain=hm, world=world)
+        backend = SimProcessBackend(spec)
+        return SimSetup(backend=backend, truth=backend.truth, terrain=spec.terrain, world=None)
+    world, truth, backend = spec.build()
+    return SimSetup(backend=backend, truth=truth, terrain=spec.terrain, world=world)

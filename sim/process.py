@@ -1,0 +1,521 @@
+"""The simulated world in its own process: the loop's thread carries only the controller.
+
+Paced to wall-clock, a loop that steps pybullet itself spends most of each period in the physics and
+the ground-truth recording, holding the interpreter lock. On the robot the hardware moves while the
+controller sleeps; :class:`SimProcessBackend` gives the simulator the same shape. A child process
+(spawn context) builds the :class:`World`, the :class:`SimBackend` and the :class:`GroundTruth` from
+a picklable :class:`SimSpec`, and the parent side implements :class:`controller.backend.Backend`,
+pipelined:
+
+- ``write(cmd)`` validates the command in the caller (:func:`sim.backend.validate_command`: a bad
+  command raises :class:`sim.backend.CommandError` and nothing reaches the physics) and sends it
+  without waiting;
+- the child applies it, steps one control period, answers with the new :class:`RobotState`, and only
+  then records ground truth, so the physics and the truth of period k run on another core while the
+  loop sleeps toward deadline k + 1;
+- the next ``read()`` waits for that answer (the time it waits is the physics not finished yet).
+
+Lockstep semantics and determinism are those of the in-process :class:`SimBackend` (the child runs
+it): the same commands give bit-identical states. Hot-path messages are raw float64 vectors, not
+pickles (a pickled RobotState costs ~50 us each way; a vector a few).
+
+Ground truth stays readable in the parent through :class:`ProcessTruth`: ``latest`` rides back with
+the states (it lags the state by one control period: the child records after it answers), while
+``summary()``, ``arrays()`` and ``detachments`` are asked of the child, and fetched once more at
+``close()`` so they outlive it.
+
+Failures never hang the caller: a child that exits is ``BackendError("sim process exited with code
+N")``, one that does not answer within ``reply_timeout_s`` is ``BackendError("sim process did not
+answer in X s")``, and an exception inside the child comes back as a ``BackendError`` carrying its
+message. ``close()`` always reaps the child (asks, then terminates, then kills) and is safe twice.
+"""
+
+from __future__ import annotations
+
+import gc
+import multiprocessing as mp
+import os
+import pickle
+import select
+import signal
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controller.backend import (N_JOINTS, N_LIMBS, BackendError, Command, GripperCommand, GripperState,
+                                ImuSample, RobotState)
+from controller.terrain import HeightMap
+from sim.backend import ImuParams, SimBackend, validate_command
+from sim.truth import _COLUMNS, GroundTruth, TruthSample, TruthSummary
+from sim.world import DetachmentEvent, Spawn, World, WorldParams
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """Everything that builds one simulated robot on its asteroid (picklable: it crosses to the child)."""
+
+    terrain: HeightMap
+    world: WorldParams
+    imu: ImuParams = ImuParams()
+    spawn_xy_m: tuple[float, float] = (0.0, 0.0)
+    spawn_yaw_rad: float = 0.0
+    foot_x_m: float = 0.14
+    foot_y_m: float = 0.14
+    height_m: float = 0.11
+    grasped: bool = True
+    truth_every: int = 1
+    record_truth: bool = True  # False: the truth keeps its first sample (benchmarks of the backend alone)
+
+    def build(self, *, truth_on_period: bool = True) -> tuple[World, GroundTruth, SimBackend]:
+        """The world, its ground truth and the backend over it; the in-process and the process-hosted
+        sim are both built here. ``truth_on_period=False`` leaves recording to the caller."""
+        world = World(self.terrain, self.world, spawn_xy_m=self.spawn_xy_m, spawn_yaw_rad=self.spawn_yaw_rad,
+                      foot_x_m=self.foot_x_m, foot_y_m=self.foot_y_m, height_m=self.height_m,
+                      grasped=self.grasped)
+        try:
+            truth = GroundTruth(world, every=self.truth_every)
+            hook = truth.record if (self.record_truth and truth_on_period) else None
+            backend = SimBackend(world, self.imu, on_period=hook)
+        except BaseException:
+            world.close()
+            raise
+        return world, truth, backend
+
+
+# ---------------------------------------------------------------------------------------------- wire
+# parent -> child: b"C" + command vector | b"P" + pickle((op, arg))
+# child -> parent: b"S" + state vector [+ truth vector] | b"P" + pickle(reply) | b"E" + utf-8 message
+_GRIPPER_STATES = list(GripperState)
+_GRIPPER_COMMANDS = list(GripperCommand)
+_STATE_LEN = 1 + 3 * N_JOINTS + 6 + N_LIMBS  # t, q, qd, tau, acc, gyro, gripper codes
+_CMD_LEN = 2 * N_JOINTS + 2 + N_LIMBS  # q, qd, has qd, torque on, gripper codes
+_TRUTH_SIZES = {k: int(np.prod(s)) for k, s in _COLUMNS.items()}
+_TRUTH_LEN = sum(_TRUTH_SIZES.values())
+_FLOAT_FIELDS = ("t_s", "gia_margin_m_s2", "max_hold_force_n", "distance_walked_m", "path_length_m")
+
+
+def encode_command(command: Command) -> bytes:
+    v = np.empty(_CMD_LEN)
+    v[:N_JOINTS] = np.asarray(command.joint_pos_rad, dtype=float)
+    if command.joint_vel_rad_s is None:
+        v[N_JOINTS:2 * N_JOINTS] = 0.0
+        v[2 * N_JOINTS] = 0.0
+    else:
+        v[N_JOINTS:2 * N_JOINTS] = np.asarray(command.joint_vel_rad_s, dtype=float)
+        v[2 * N_JOINTS] = 1.0
+    v[2 * N_JOINTS + 1] = 1.0 if command.torque_on else 0.0
+    v[2 * N_JOINTS + 2:] = [_GRIPPER_COMMANDS.index(g) for g in command.grippers]
+    return b"C" + v.tobytes()
+
+
+def decode_command(msg: bytes) -> Command:
+    v = np.frombuffer(msg, dtype=float, offset=1).copy()
+    qd = v[N_JOINTS:2 * N_JOINTS] if v[2 * N_JOINTS] else None
+    return Command(joint_pos_rad=v[:N_JOINTS], joint_vel_rad_s=qd, torque_on=bool(v[2 * N_JOINTS + 1]),
+                   grippers=tuple(_GRIPPER_COMMANDS[int(c)] for c in v[2 * N_JOINTS + 2:]))
+
+
+def _plain_state(state: RobotState) -> bool:
+    """A state the vector carries whole (the SimBackend's always are: no faults, valid readings)."""
+    return state.valid and not state.faults and state.imu.valid
+
+
+def encode_state(state: RobotState, truth: TruthSample | None) -> bytes:
+    v = np.empty(_STATE_LEN + (_TRUTH_LEN if truth is not None else 0))
+    v[0] = state.t_s
+    v[1:1 + N_JOINTS] = state.joint_pos_rad
+    v[1 + N_JOINTS:1 + 2 * N_JOINTS] = state.joint_vel_rad_s
+    v[1 + 2 * N_JOINTS:1 + 3 * N_JOINTS] = state.joint_effort_nm
+    i = 1 + 3 * N_JOINTS
+    v[i:i + 3] = state.imu.linear_acc_m_s2
+    v[i + 3:i + 6] = state.imu.angular_vel_rad_s
+    v[i + 6:_STATE_LEN] = [_GRIPPER_STATES.index(g) for g in state.grippers]
+    if truth is not None:
+        v[_STATE_LEN:] = encode_truth(truth)
+    return b"S" + v.tobytes()
+
+
+def decode_state(msg: bytes) -> tuple[RobotState, np.ndarray | None]:
+    """The state, and the truth vector that came with it (or None)."""
+    v = np.frombuffer(msg, dtype=float, offset=1).copy()  # one writable buffer; the fields are views
+    i = 1 + 3 * N_JOINTS
+    state = RobotState(t_s=float(v[0]), joint_pos_rad=v[1:1 + N_JOINTS],
+                       joint_vel_rad_s=v[1 + N_JOINTS:1 + 2 * N_JOINTS],
+                       joint_effort_nm=v[1 + 2 * N_JOINTS:i],
+                       imu=ImuSample(linear_acc_m_s2=v[i:i + 3], angular_vel_rad_s=v[i + 3:i + 6]),
+                       grippers=tuple(_GRIPPER_STATES[int(c)] for c in v[i + 6:_STATE_LEN]))
+    return state, (v[_STATE_LEN:] if len(v) > _STATE_LEN else None)
+
+
+def encode_truth(s: TruthSample) -> np.ndarray:
+    return np.concatenate([np.asarray(getattr(s, k), dtype=float).reshape(-1) for k in _COLUMNS])
+
+
+def decode_truth(v: np.ndarray) -> TruthSample:
+    fields: dict[str, Any] = {}
+    i = 0
+    for k, shape in _COLUMNS.items():
+        n = _TRUTH_SIZES[k]
+        chunk = v[i:i + n]
+        i += n
+        if k in _FLOAT_FIELDS:
+            fields[k] = float(chunk[0])
+        elif k == "attached":
+            fields[k] = chunk.reshape(shape) != 0.0
+        else:
+            fields[k] = chunk.reshape(shape).copy()
+    return TruthSample(**fields)
+
+
+def _pickled(obj: Any) -> bytes:
+    return b"P" + pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+# ---------------------------------------------------------------------------------------------- child
+def _truth_report(truth: GroundTruth, with_arrays: bool) -> dict[str, Any]:
+    return {"summary": truth.summary(), "detachments": truth.detachments, "latest": truth.latest,
+            "arrays": truth.arrays() if with_arrays else None}
+
+
+def _child_main(conn, spec: SimSpec) -> None:
+    """The sim process: build the world, then serve commands until told to close or the parent goes."""
+    # Ctrl-C reaches the whole process group: the parent turns it into a controlled stop, which needs
+    # the world to keep answering, so the child leaves SIGINT to the parent
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        world, truth, backend = spec.build(truth_on_period=False)
+    except Exception as exc:  # noqa: BLE001 - reported to the parent's constructor
+        conn.send_bytes(_pickled(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}")))
+        return
+    record = spec.record_truth
+    try:
+        conn.send_bytes(_pickled(("ready", {"spawn": world.spawn, "mass_kg": world.mass_kg,
+                                            "latest": truth.latest, "every": truth.every})))
+        gc.freeze()  # the world's start-up objects: later collections don't walk them
+        sent = truth.latest
+        failed = ""  # an error after an answer was sent: it answers the next message instead
+        while True:
+            try:
+                msg = conn.recv_bytes()
+            except (EOFError, OSError):
+                return  # the parent is gone
+            tag = msg[:1]
+            request = pickle.loads(msg[1:]) if tag == b"P" else None
+            if request is not None and request[0] == "close":
+                try:
+                    conn.send_bytes(_pickled(("final", _truth_report(truth, True))))
+                except Exception as exc:  # noqa: BLE001
+                    conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
+                return
+            if failed:
+                conn.send_bytes(b"E" + failed.encode())
+                failed = ""
+                continue
+            try:
+                if tag == b"C":
+                    backend.write(decode_command(msg))
+                    state = backend.read()
+                    fresh = truth.latest if truth.latest is not sent else None
+                    sent = truth.latest
+                    conn.send_bytes(encode_state(state, fresh) if _plain_state(state) else
+                                    _pickled(("state", state, fresh)))
+                    if record:
+                        try:
+                            truth.record()  # after the answer: off the controller's critical path
+                        except Exception as exc:  # noqa: BLE001
+                            failed = f"ground truth failed: {type(exc).__name__}: {exc}"
+                elif request is not None and request[0] == "open":
+                    state = backend.open(request[1])
+                    conn.send_bytes(_pickled(("state", state, truth.latest)))
+                    sent = truth.latest
+                elif request is not None and request[0] == "truth":
+                    conn.send_bytes(_pickled(("truth", _truth_report(truth, bool(request[1])))))
+                else:
+                    conn.send_bytes(b"E" + f"unknown request {msg[:40]!r}".encode())
+            except (BrokenPipeError, ConnectionResetError):
+                return
+            except Exception as exc:  # noqa: BLE001 - the parent raises it as a BackendError
+                conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
+    except (BrokenPipeError, ConnectionResetError):
+        return
+    finally:
+        backend.close()
+
+
+# ---------------------------------------------------------------------------------------------- parent
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _exit_text(code: int | None) -> str:
+    if code is None:
+        return "sim process closed its pipe"
+    if code < 0:
+        try:
+            return f"sim process exited with code {code} (killed by {signal.Signals(-code).name})"
+        except ValueError:
+            pass
+    return f"sim process exited with code {code}"
+
+
+class ProcessTruth:
+    """Ground truth of a process-hosted sim, with what evaluation uses of :class:`GroundTruth`."""
+
+    def __init__(self, backend: "SimProcessBackend", latest: TruthSample, every: int) -> None:
+        self._backend = backend
+        self._latest = latest
+        self._latest_v: np.ndarray | None = None  # the newest sample as it came over the wire
+        self._decoded_from: np.ndarray | None = None
+        self.every = every
+        self._final: dict[str, Any] | None = None
+
+    @property
+    def latest(self) -> TruthSample:
+        """The newest sample the parent has seen (one control period behind the latest state)."""
+        v = self._latest_v
+        if v is not None and v is not self._decoded_from:  # decoded on demand: the loop only keeps the vector
+            self._latest = decode_truth(v)
+            self._decoded_from = v
+        return self._latest
+
+    def _take(self, v: np.ndarray) -> None:
+        self._latest_v = v
+
+    def _set(self, sample: TruthSample) -> None:
+        self._latest_v = None
+        self._latest = sample
+
+    def _report(self, with_arrays: bool) -> dict[str, Any]:
+        if self._final is not None:
+            return self._final
+        return self._backend._truth_report(with_arrays)
+
+    def summary(self) -> TruthSummary:
+        return self._report(False)["summary"]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: a.copy() for k, a in self._report(True)["arrays"].items()}
+
+    @property
+    def detachments(self) -> list[DetachmentEvent]:
+        return list(self._report(False)["detachments"])
+
+
+class SimProcessBackend:
+    """:class:`sim.backend.SimBackend` in a child process, behind the same Backend interface (lockstep)."""
+
+    lockstep: bool = True
+
+    def __init__(self, spec: SimSpec, *, reply_timeout_s: float = 5.0, start_timeout_s: float = 120.0,
+                 start_method: str = "spawn") -> None:
+        """Start the child and wait until its world is built (``spawn`` is known then)."""
+        self.reply_timeout_s = float(reply_timeout_s)
+        self._ctx = mp.get_context(start_method)
+        self._lock = threading.Lock()  # the pipe is one conversation: truth requests from other threads wait
+        self._pending = False  # a command is out and its state not yet received
+        self._state: RobotState | None = None
+        self._period_s = 0.0
+        self._open = False
+        self._closed = False
+        self._dead = ""  # why the child cannot be used any more
+        self._conn, child_conn = self._ctx.Pipe(duplex=True)
+        self._proc = self._ctx.Process(target=_child_main, args=(child_conn, spec), name="astroclimb-sim",
+                                       daemon=True)
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})  # its small matrices gain nothing from more
+        try:
+            self._proc.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+            child_conn.close()  # the child's end lives in the child only: its exit reads as EOF here
+        self._poller = select.poll()
+        self._poller.register(self._conn.fileno(), select.POLLIN)
+        try:
+            kind, info = self._receive_pickle(start_timeout_s, "start")
+            if kind != "ready":
+                raise BackendError(f"sim process could not start: {info}")
+        except BaseException:
+            self.close()
+            raise
+        self._spawn: Spawn = info["spawn"]
+        self.mass_kg: float = info["mass_kg"]
+        self.truth = ProcessTruth(self, info["latest"], info["every"])
+
+    # ------------------------------------------------------------------ Backend
+    @property
+    def spawn(self) -> Spawn:
+        """The initial stance the world spawned (base pose in the world, joint angles, feet)."""
+        return self._spawn
+
+    @property
+    def control_period_s(self) -> float:
+        return self._period_s
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    def open(self, control_period_s: float) -> RobotState:
+        """Fix the control period (in the child's SimBackend, which checks it) and return the first reading."""
+        self._require_usable()
+        with self._lock:
+            self._send(_pickled(("open", control_period_s)))
+            kind, state, latest = self._receive_pickle(self.reply_timeout_s, "open")
+        self.truth._set(latest)
+        self._state = state
+        self._period_s = float(control_period_s)
+        self._open = True
+        return state
+
+    def read(self) -> RobotState:
+        """The robot after the last command's control period (waits for the child if it is still stepping)."""
+        self._require_open()
+        if self._pending:
+            with self._lock:
+                self._collect()
+        return self._state  # type: ignore[return-value]
+
+    def write(self, command: Command) -> None:
+        """Validate ``command`` here (a bad one raises CommandError, nothing is sent), then send it."""
+        self._require_open()
+        validate_command(command)
+        with self._lock:
+            if self._pending:  # two writes without a read between: keep the periods in order
+                self._collect()
+            self._send(encode_command(command))
+            self._pending = True
+
+    def close(self) -> None:
+        """Fetch the final ground truth, stop the child and reap it; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        proc = getattr(self, "_proc", None)
+        try:
+            if proc is not None and proc.is_alive() and not self._dead and hasattr(self, "truth"):
+                with self._lock:
+                    try:
+                        if self._pending:
+                            self._collect()
+                    except BackendError:
+                        pass
+                    if not self._dead:
+                        try:
+                            self._send(_pickled(("close", None)))
+                            kind, report = self._receive_pickle(self.reply_timeout_s, "close")
+                            self.truth._final = report
+                            self.truth._set(report["latest"])
+                        except BackendError:
+                            pass
+        finally:
+            self._reap()
+
+    # ------------------------------------------------------------------ internals
+    def _reap(self) -> None:
+        conn = getattr(self, "_conn", None)
+        if conn is not None:
+            conn.close()  # a child still serving reads EOF and exits
+        proc = getattr(self, "_proc", None)
+        if proc is not None and proc.pid is not None:
+            proc.join(timeout=0.2 if self._dead else 5.0)  # a hung child gets no grace
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=1.0)
+            if proc.is_alive():
+                proc.kill()  # also ends a stopped process, which SIGTERM would not
+                proc.join(timeout=5.0)
+        if not self._dead:
+            self._dead = "sim backend: used after close()"
+
+    def _require_usable(self) -> None:
+        if self._closed:
+            raise BackendError("sim backend: used after close()")
+        if self._dead:
+            raise BackendError(self._dead)
+
+    def _require_open(self) -> None:
+        self._require_usable()
+        if not self._open:
+            raise BackendError("sim backend: call open(control_period_s) first")
+
+    def _send(self, msg: bytes) -> None:
+        try:
+            self._conn.send_bytes(msg)
+        except (BrokenPipeError, ConnectionResetError, OSError):
+            self._proc.join(timeout=1.0)
+            self._dead = _exit_text(self._proc.exitcode)
+            raise BackendError(self._dead) from None
+
+    def _receive(self, timeout_s: float, what: str) -> bytes:
+        """One message from the child; BackendError if it died, hung, or answered with an error."""
+        if self._dead:
+            raise BackendError(self._dead)
+        deadline = time.monotonic() + timeout_s
+        while not self._poller.poll(max(0, int((deadline - time.monotonic()) * 1000.0 + 0.999))):
+            if time.monotonic() >= deadline:
+                code = self._proc.exitcode
+                self._dead = (f"sim process did not answer in {timeout_s:g} s ({what})" if code is None
+                              else _exit_text(code))
+                raise BackendError(self._dead)
+        try:
+            msg = self._conn.recv_bytes()
+        except (EOFError, OSError):
+            self._proc.join(timeout=1.0)
+            self._dead = _exit_text(self._proc.exitcode)
+            raise BackendError(self._dead) from None
+        if msg[:1] == b"E":
+            raise BackendError(f"sim process: {msg[1:].decode(errors='replace')}")
+        return msg
+
+    def _receive_pickle(self, timeout_s: float, what: str) -> tuple:
+        msg = self._receive(timeout_s, what)
+        if msg[:1] != b"P":
+            raise BackendError(f"sim process: unexpected answer to {what} ({msg[:1]!r})")
+        reply = pickle.loads(msg[1:])
+        if reply[0] == "error":
+            self._dead = f"sim process could not start: {reply[1]}"
+            raise BackendError(self._dead)
+        return reply
+
+    def _collect(self) -> None:
+        """Receive the state of the command that is out (the caller holds the lock)."""
+        self._pending = False
+        msg = self._receive(self.reply_timeout_s, "state")
+        if msg[:1] == b"S":
+            self._state, truth_v = decode_state(msg)
+            if truth_v is not None:
+                self.truth._take(truth_v)
+            return
+        _, state, latest = pickle.loads(msg[1:])
+        self._state = state
+        if latest is not None:
+            self.truth._set(latest)
+
+    def _truth_report(self, with_arrays: bool) -> dict[str, Any]:
+        self._require_usable()
+        with self._lock:
+            if self._pending:
+                self._collect()
+            self._send(_pickled(("truth", with_arrays)))
+            _, report = self._receive_pickle(max(self.reply_timeout_s, 30.0), "truth")
+        return report
+
+    def __enter__(self) -> "SimProcessBackend":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # a forgotten backend must not leave its child behind
+        try:
+            if not self._closed:
+                self._reap()
+        except Exception:  # noqa: BLE001
+            pass
