@@ -1,4 +1,5 @@
-"""`astroclimb bench telemetry`: what telemetry costs the loop (per push) and how fast it drains to a file."""
+"""`astroclimb bench telemetry`: what telemetry costs the loop (per push, with the telemetry process
+running beside it) and how fast the telemetry process's logging drains rows to a file."""
 
 from __future__ import annotations
 
@@ -87,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
                         capacity=8192, announce=None).start()
         tel.wait_ready()
         t0 = time.perf_counter()
-        for k in range(args.rows):  # paced like a loop, so the drain thread runs beside it
+        for k in range(args.rows):  # paced like a loop, the telemetry process draining beside it
             st = replace(state, t_s=k * period)
             tel.on_cycle(k, st, cmd)
             deadline = t0 + (k + 1) * period
@@ -100,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         result.update(push_p50_s=s.push_cost_p50_s, push_p99_s=s.push_cost_p99_s, push_max_s=s.push_cost_max_s,
                       rows_logged=s.rows_logged, rows_dropped=s.rows_dropped, file_bytes=path.stat().st_size)
 
-        # drain throughput: the telemetry thread's work for 500-row batches, to a file
+        # drain throughput: the telemetry process's work for 500-row batches, to a file (measured here,
+        # in this process, with the same logger: what that process can sustain on one core)
         import rerun as rr
         rec = rr.RecordingStream("astroclimb-bench", make_default=False)
         rec.set_sinks(rr.FileSink(str(Path(tmp) / "drain.rrd")))
@@ -126,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
 
     def human(r: dict[str, Any]) -> str:
         return "\n".join([
-            f"push (on_cycle, with truth, file sink, drain thread running): median {r['push_p50_s'] * 1e6:.1f} us, "
+            f"push (on_cycle, with truth, file sink, telemetry process running): median {r['push_p50_s'] * 1e6:.1f} us, "
             f"p99 {r['push_p99_s'] * 1e6:.1f} us, max {r['push_max_s'] * 1e6:.0f} us   "
             f"({r['rows']} rows at {r['rate_hz']:g} Hz; logged {r['rows_logged']}, dropped {r['rows_dropped']})",
             f"drain to .rrd: {r['drain_rows_per_s']:,.0f} rows/s ({r['drain_batch_s'] * 1e3:.1f} ms per "

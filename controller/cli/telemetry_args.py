@@ -16,13 +16,17 @@ Usage in a command::
 from __future__ import annotations
 
 import argparse
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from controller.telemetry import MODES, SinkSpec, Telemetry, TelemetryError, Thresholds, TruthReading
+from controller.telemetry import (MODES, SinkSpec, Telemetry, TelemetryError, TelemetryWarning, Thresholds,
+                                  TruthReading)
 from controller.telemetry.sinks import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
+
+READY_TIMEOUT_S = 30.0
 from controller.terrain import HeightMap
 
 
@@ -63,7 +67,7 @@ def thresholds_from_config(cfg: Any) -> Thresholds:
 def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loop: Any = None,
                         terrain: HeightMap | None = None, truth: Callable[[], TruthReading | None] | None = None,
                         cfg: Any = None, announce: Callable[[str], None] | None = print) -> Telemetry | None:
-    """A started Telemetry for the flags, or None for ``--rerun off``. Sink failures are warnings."""
+    """A started Telemetry for the flags, ready (sink open, or failed: a warning), or None for ``--rerun off``."""
     spec = sink_spec_from_args(args)
     if spec.mode == "off":
         return None
@@ -71,8 +75,13 @@ def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loo
     hz = getattr(args, "rerun_hz", None)
     if hz is not None and not (hz == 0 or 1.0 <= hz <= 2000.0):
         raise TelemetryError(f"--rerun-hz: expected 0 or a number in [1, 2000] Hz, got {hz}")
-    return Telemetry(spec, controller=controller, loop=loop, truth=truth, terrain=terrain,
-                     thresholds=thresholds, announce=announce, series_hz=hz or None).start()
+    tel = Telemetry(spec, controller=controller, loop=loop, truth=truth, terrain=terrain,
+                    thresholds=thresholds, announce=announce, series_hz=hz or None).start()
+    # the telemetry process starts (imports, sink, static scene) before the loop does, not beside it
+    if not tel.wait_ready(READY_TIMEOUT_S):
+        warnings.warn(f"rerun: the telemetry process is not ready after {READY_TIMEOUT_S:.0f} s; the run starts "
+                      "anyway (telemetry rows wait in the ring, and are dropped when it is full)", TelemetryWarning)
+    return tel
 
 
 def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], TruthReading | None]:

@@ -1,11 +1,14 @@
 """Rerun live telemetry, never on the control loop's critical path.
 
 The loop calls :meth:`Telemetry.on_cycle` after each write: it copies plain numbers into a preallocated
-ring (no allocation beyond trivial, no lock, no I/O, never raises). A telemetry thread drains the ring
-in batches and logs them with ``send_columns`` on two timelines, ``sim_time`` (duration, seconds: the
-backend's clock) and ``tick`` (the loop's cycle number). When the ring is full, telemetry rows are
-dropped and counted, never control cycles. Sinks (``--rerun``): off (default), save, serve, web,
-connect, spawn; a failing sink is a warning and the run goes on (:mod:`controller.telemetry.sinks`).
+ring in shared memory (no allocation beyond trivial, no lock, no I/O, never raises) and queues rare
+events. A separate telemetry process (spawned, niced) opens the sink, drains the ring in batches and logs
+with ``send_columns`` on two timelines, ``sim_time`` (duration, seconds: the backend's clock) and
+``tick`` (the loop's cycle number); a link thread in the loop's process forwards the events to it and
+reports what it says (the sink's URL, warnings). When the ring is full, telemetry rows are dropped and
+counted, never control cycles; a telemetry process that dies is a warning and the loop goes on. Sinks
+(``--rerun``): off (default), save, serve, web, connect, spawn; a failing sink is a warning and the run
+goes on (:mod:`controller.telemetry.sinks`). See :mod:`controller.telemetry.live` for what runs where.
 
 Channels only a simulator knows (foot forces, GIA margin, detachments, the true base pose) come from an
 optional :data:`~controller.telemetry.layout.TruthProvider` the composition root passes in: a callable

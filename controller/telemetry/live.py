@@ -1,17 +1,31 @@
-"""Live telemetry: the loop's ``on_cycle`` hook and the thread that drains it into Rerun.
+"""Live telemetry: the loop's ``on_cycle`` hook, and the telemetry process that drains it into Rerun.
 
-The hook copies plain numbers into a preallocated :class:`~controller.telemetry.ring.TelemetryRing`
-(a few microseconds, no locks, no I/O, never raises); rare things (phase changes, monitor decisions,
-new plans, faults) go to a bounded event queue. A daemon thread wakes every ``batch_period_s``, drains
-what is there and logs it with ``send_columns``. A full ring drops telemetry rows, never cycles.
+What runs where:
+
+- the loop thread: :meth:`Telemetry.on_cycle` copies plain numbers into a preallocated
+  :class:`~controller.telemetry.ring.TelemetryRing` in shared memory (no locks, no I/O, never raises)
+  and puts rare things (phase changes, monitor decisions, new plans, faults) on a bounded in-process
+  event queue;
+- a link thread of the same process (wakes every ``batch_period_s``, otherwise blocked in ``select``):
+  takes the queued events and sends them, pickled, to the telemetry process with the ring's commit
+  count; receives the process's reports (sink ready and its URL, warnings, done) and tells the user;
+- the telemetry process (:mod:`controller.telemetry.drain`, spawned, niced): opens the sink, logs the
+  static scene, drains the ring and logs with ``send_columns``. Its interpreter (rerun's Python and
+  arrow conversion) never competes with the loop for the GIL.
+
+A full ring drops telemetry rows, never cycles; a telemetry process that dies is one warning, and what
+it did not log is counted as dropped.
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
 import threading
 import time
 import warnings
 from dataclasses import dataclass
+from multiprocessing.connection import wait as wait_any
 from pathlib import Path
 from typing import Any, Callable
 
@@ -20,29 +34,38 @@ import numpy as np
 from controller.backend import Command, RobotState
 from controller.robot.describe import URDF_PATH
 from controller.telemetry import layout as L
+from controller.telemetry.drain import DISCARDED, LOGGED, DrainJob, drain_main
 from controller.telemetry.layout import TruthProvider
-from controller.telemetry.logger import RerunLogger, Thresholds
+from controller.telemetry.logger import Thresholds
 from controller.telemetry.ring import Event, EventQueue, TelemetryRing
-from controller.telemetry.sinks import SinkSpec, SinkStatus, open_sink
+from controller.telemetry.sinks import SinkSpec, SinkStatus
 from controller.terrain import HeightMap
 
 COST_SAMPLES = 1 << 16
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @dataclass(frozen=True)
 class TelemetryStats:
-    """How telemetry fared: rows pushed, logged and dropped, push cost, the sink's outcome."""
+    """How telemetry fared. Every row offered by the loop is logged, discarded or dropped.
+
+    ``rows_pushed`` rows were committed to the ring; ``rows_dropped`` were refused (ring full: the
+    telemetry process or the sink fell behind) or committed but never logged (the process died or did
+    not finish in time); ``rows_discarded`` were drained but not logged (no active sink, or no usable
+    time). ``rows_logged`` and ``rows_discarded`` are the telemetry process's own counts.
+    """
 
     rows_pushed: int
     rows_logged: int
-    rows_dropped: int  # ring full (the thread or the sink fell behind)
-    rows_discarded: int  # drained while no sink was active (a failed sink)
+    rows_dropped: int
+    rows_discarded: int
     events_dropped: int
     push_errors: int
     push_cost_p50_s: float
     push_cost_p99_s: float
     push_cost_max_s: float
     sink_active: bool
+    process_exit_code: int | None  # the telemetry process's (0: finished cleanly; None: still running)
     warnings: tuple[str, ...]
 
     def as_dict(self) -> dict[str, Any]:
@@ -54,7 +77,8 @@ class Telemetry:
 
     ``controller`` is read (never written) by the hook in the loop thread: phase, step, monitor, plan,
     tau, time scale. ``loop`` (a FixedRateLoop) gives the timing of each cycle. ``truth`` is an optional
-    :data:`TruthProvider`, called in the loop thread, for what only a simulator knows.
+    :data:`TruthProvider`, called in the loop thread, for what only a simulator knows. Everything the
+    telemetry process needs (spec, terrain, thresholds, joint names, limbs, URDF, rates) must pickle.
     """
 
     def __init__(self, spec: SinkSpec, *, controller: Any = None, loop: Any = None,
@@ -66,19 +90,14 @@ class Telemetry:
                  feet_from_model: bool = True, series_hz: float | None = None) -> None:
         self.spec = spec
         loop_hz = float(getattr(loop, "rate_hz", 0.0) or 0.0)
-        # time series every this many cycles (events are still taken every cycle): logging all 500 Hz
-        # rows costs the drain thread interpreter time the loop then misses
+        # time series every this many cycles (events are still taken every cycle): 500 Hz rows are more
+        # than a viewer shows, and each costs the telemetry process arrow conversion
         self._every = max(1, int(round(loop_hz / series_hz))) if series_hz and loop_hz else 1
         self.controller = controller
         self.loop = loop
         self.truth = truth
-        self.terrain = terrain
-        self.urdf_path = Path(urdf_path)
         self.batch_period_s = batch_period_s
-        self.rate_3d_hz = rate_3d_hz
-        self.app_id = app_id
         self._announce = announce
-        self.limbs = limbs
         if thresholds is None:
             mon = getattr(controller, "monitor", None)
             lim = getattr(mon, "limits", None)
@@ -87,23 +106,32 @@ class Telemetry:
                 (lim.ang_warn_rad_s2, lim.ang_slow_rad_s2, lim.ang_stop_rad_s2) if lim else (np.nan,) * 3,
                 0.9)
         self.thresholds = thresholds
-        self._joint_names = joint_names
-        self._feet_from_model = feet_from_model
+        initial = getattr(controller, "initial", None)
         self.ring = TelemetryRing(capacity, L.WIDTH)
+        self._job = DrainJob(
+            spec=spec, ring_name=self.ring.name, capacity=capacity, width=L.WIDTH, app_id=app_id, terrain=terrain,
+            thresholds=thresholds, joint_names=tuple(joint_names) if joint_names is not None else None,
+            limbs=tuple(limbs), urdf_path=str(urdf_path), rate_3d_hz=rate_3d_hz, batch_period_s=batch_period_s,
+            feet_from_model=feet_from_model,
+            initial_base=(np.asarray(initial.base_pos_m, float), np.asarray(initial.base_quat_xyzw, float))
+            if initial is not None else None)
         self.events = EventQueue()
         self._costs = np.zeros(COST_SAMPLES)
         self._n_cost = 0
         self.push_errors = 0
         self.first_push_error = ""
-        self.rows_discarded = 0
         self.status = SinkStatus()
-        self._warnings: list[str] = []
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self.process: mp.process.BaseProcess | None = None
+        self._conn: Any = None
+        self._link: threading.Thread | None = None
+        self._wake_r, self._wake_w = -1, -1
+        self._stopping = threading.Event()
         self._ready = threading.Event()
+        self._done = False
+        self._child_lost = False
+        self._warnings: list[str] = []
         self._closed = False
-        self._rec: Any = None
-        self._logger: RerunLogger | None = None
+        self._stats: TelemetryStats | None = None
         # what the hook has seen, to queue only changes
         self._n_transitions = 0
         self._n_monitor = 0
@@ -116,16 +144,33 @@ class Telemetry:
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "Telemetry":
-        """Open the recording and the sink (network sinks in the thread) and start draining."""
-        import rerun as rr
-
-        if self._thread is not None:
+        """Start the telemetry process (it opens the sink) and the link thread; returns at once."""
+        if self.process is not None or self._closed:
             return self
-        self._rec = rr.RecordingStream(self.app_id, make_default=False, make_thread_default=False)
-        if not self.spec.blocking:
-            self._open_sink()
-        self._thread = threading.Thread(target=self._run, name="astroclimb-telemetry", daemon=True)
-        self._thread.start()
+        ctx = mp.get_context("spawn")
+        parent, child = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(target=drain_main, args=(self._job, child), name="astroclimb-telemetry",
+                                   daemon=True)
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})  # its small arrays gain nothing from BLAS threads
+        try:
+            self.process.start()
+        except Exception as exc:
+            self.process = None
+            self._warn(f"rerun: the telemetry process could not start ({type(exc).__name__}: {exc}); telemetry off")
+            self._ready.set()
+            return self
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        child.close()
+        self._conn = parent
+        self._wake_r, self._wake_w = os.pipe()
+        self._link = threading.Thread(target=self._run_link, name="astroclimb-telemetry-link", daemon=True)
+        self._link.start()
         return self
 
     def wait_ready(self, timeout_s: float = 10.0) -> bool:
@@ -133,23 +178,41 @@ class Telemetry:
         return self._ready.wait(timeout_s)
 
     def close(self, timeout_s: float = 10.0) -> TelemetryStats:
-        """Drain what is left, flush and finish the sink (a saved file is complete afterwards)."""
-        if not self._closed:
-            self._closed = True
-            self._stop.set()
-            if self._thread is not None:
-                self._thread.join(timeout_s)
-                if self._thread.is_alive():
-                    self._warn(f"rerun: telemetry thread still busy after {timeout_s:.0f} s; recording may be incomplete")
-            rec = self._rec
-            if rec is not None and self.status.active and (self._thread is None or not self._thread.is_alive()):
-                try:
-                    rec.flush(timeout_sec=timeout_s)
-                    if self.spec.mode in ("save", "connect", "spawn"):
-                        rec.disconnect()  # finishes the file (footer) or the stream
-                except Exception as exc:
-                    self._warn(f"rerun: flushing the recording failed ({exc})")
-        return self.stats()
+        """Log what is left, flush and finish the sink (a saved file is complete afterwards), stop the
+        process; returns the run's :class:`TelemetryStats`."""
+        if self._closed:
+            return self._stats if self._stats is not None else self.stats()
+        self._closed = True
+        self._stopping.set()
+        if self._link is not None:
+            os.write(self._wake_w, b"x")
+            self._link.join(timeout_s)
+            if self._link.is_alive():  # stuck (stopped, or a sink that hangs): give up on it, say so once
+                self._child_lost = True
+                self._warn(f"rerun: the telemetry process did not finish within {timeout_s:.0f} s and was stopped; "
+                           "the recording may be incomplete and the rows it did not log are counted as dropped")
+        proc = self.process
+        if proc is not None:
+            proc.join(2.0 if self._done else 0.5)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(2.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(2.0)
+        if self._link is not None and not self._link.is_alive():
+            for fd in (self._wake_r, self._wake_w):
+                os.close(fd)
+            self._conn.close()
+        self.ring.close()
+        stats = self.stats()
+        if self.push_errors:
+            self._warn(f"rerun: {self.push_errors} telemetry rows could not be recorded (first: {self.first_push_error})")
+        if stats.rows_dropped and not self._child_lost:  # a lost process has said so once already
+            self._warn(f"rerun: dropped {stats.rows_dropped} of {stats.rows_pushed + self.ring.dropped} telemetry "
+                       "rows (the telemetry process or the sink fell behind); control cycles were not affected")
+        self._stats = self.stats()
+        return self._stats
 
     def __enter__(self) -> "Telemetry":
         return self.start()
@@ -164,22 +227,38 @@ class Telemetry:
     def stats(self) -> TelemetryStats:
         n = min(self._n_cost, COST_SAMPLES)
         c = self._costs[:n]
+        ring = self.ring
+        logged, discarded = int(ring.report[LOGGED]), int(ring.report[DISCARDED])
+        pushed, refused = ring.write, ring.dropped
+        unlogged = max(pushed - logged - discarded, 0) if self._closed else 0  # in flight until then
+        proc = self.process
         return TelemetryStats(
-            rows_pushed=self.ring.write, rows_logged=self._logger.rows_logged if self._logger else 0,
-            rows_dropped=self.ring.dropped, rows_discarded=self.rows_discarded,
-            events_dropped=self.events.dropped, push_errors=self.push_errors,
+            rows_pushed=pushed, rows_logged=logged, rows_dropped=refused + unlogged, rows_discarded=discarded,
+            events_dropped=self.events.dropped + (len(self.events) if self._closed else 0),
+            push_errors=self.push_errors,
             push_cost_p50_s=float(np.percentile(c, 50)) if n else 0.0,
             push_cost_p99_s=float(np.percentile(c, 99)) if n else 0.0,
             push_cost_max_s=float(c.max()) if n else 0.0,
-            sink_active=self.status.active, warnings=tuple(self._warnings))
+            sink_active=self.status.active and not self._child_lost,
+            process_exit_code=proc.exitcode if proc is not None else None,
+            warnings=tuple(self._warnings))
 
     # ------------------------------------------------------------------ the loop's side
     def on_cycle(self, k: int, state: RobotState, command: Command) -> None:
-        """Copy this cycle's numbers into the ring. Never blocks, never raises."""
+        """Copy this cycle's numbers into the ring. Never blocks, never raises.
+
+        The cycle's events are queued before its row is committed: the link thread relies on that order.
+        """
         t0 = self._clock()
         try:
-            row = self.ring.slot() if k % self._every == 0 else None
             c = self.controller
+            if c is not None:
+                self._queue_events(k, state, c)
+            elif state.faults and state.faults != self._faults:
+                self._faults = state.faults
+                for f in state.faults:
+                    self.events.put(Event(k, state.t_s, "fault", f"{f.device}: {f.kind}: {f.message}"))
+            row = self.ring.slot() if k % self._every == 0 else None
             if row is not None:
                 row[L.TICK] = k
                 row[L.T_S] = state.t_s
@@ -218,12 +297,6 @@ class Telemetry:
                 else:
                     row[L.TRUTH_VALID] = 0.0
                 self.ring.commit()
-            if c is not None:
-                self._queue_events(k, state, c)
-            elif state.faults and state.faults != self._faults:
-                self._faults = state.faults
-                for f in state.faults:
-                    self.events.put(Event(k, state.t_s, "fault", f"{f.device}: {f.kind}: {f.message}"))
         except Exception as exc:  # telemetry must never take the loop down
             self.push_errors += 1
             if not self.first_push_error:
@@ -258,75 +331,74 @@ class Telemetry:
                 self.events.put(Event(k, t, "fault", f"{f.device}: {f.kind}: {f.message}"))
         self._faults = state.faults
 
-    # ------------------------------------------------------------------ the thread's side
-    def _open_sink(self) -> None:
-        self.status = open_sink(self._rec, self.spec)
-        for msg in self.status.messages:
-            self._say(msg)
-        for w in self.status.warnings:
-            self._warn(w)
-
-    def _run(self) -> None:
+    # ------------------------------------------------------------------ the link thread
+    def _run_link(self) -> None:
+        proc, conn = self.process, self._conn
+        assert proc is not None
+        next_send = time.monotonic() + self.batch_period_s
+        sent_mark = -1
         try:
-            if self.spec.blocking:
-                self._open_sink()
-            if self.status.active:
-                self._setup_logger()
-        except Exception as exc:
-            self.status.active = False
-            self._warn(f"rerun: telemetry setup failed ({type(exc).__name__}: {exc}); telemetry off")
-        finally:
-            self._ready.set()
-        buf = np.empty((self.ring.capacity, self.ring.width))
-        while True:
-            stopping = self._stop.wait(self.batch_period_s)
-            while True:
-                n = self.ring.drain(buf)
-                last_tick = int(buf[n - 1, L.TICK]) if n and np.isfinite(buf[n - 1, L.TICK]) else -1
-                events = self.events.take_until(last_tick if not stopping else 1 << 62)
-                if n == 0 and not events:
-                    break
-                self._log(buf[:n], events)
-                if n < len(buf):
-                    break
-            if stopping:
-                break
-        if self.push_errors:
-            self._warn(f"rerun: {self.push_errors} telemetry rows could not be recorded (first: {self.first_push_error})")
-        if self.ring.dropped:
-            self._warn(f"rerun: dropped {self.ring.dropped} of {self.ring.write + self.ring.dropped} telemetry rows "
-                       "(the viewer or sink fell behind); control cycles were not affected")
+            while not self._stopping.is_set():
+                ready = wait_any([conn, proc.sentinel, self._wake_r], max(next_send - time.monotonic(), 0.0))
+                if conn in ready and not self._receive():
+                    return self._lost()
+                if proc.sentinel in ready and not conn.poll():
+                    return self._lost()
+                if time.monotonic() >= next_send:
+                    next_send += self.batch_period_s
+                    mark = self.ring.write  # read before taking the events (see controller.telemetry.drain)
+                    events = self.events.take_all()
+                    if events or mark != sent_mark:
+                        conn.send(("events", mark, events))
+                        sent_mark = mark
+            conn.send(("stop", self.ring.write, self.events.take_all()))
+            while not self._done:  # close() bounds how long this may take (it joins with a timeout)
+                ready = wait_any([conn, proc.sentinel], 1.0)
+                if conn in ready and not self._receive():
+                    return self._lost()
+                if proc.sentinel in ready and not conn.poll():
+                    return self._lost()
+        except (OSError, EOFError, ValueError):  # a broken pipe: the process is gone
+            return self._lost()
 
-    def _setup_logger(self) -> None:
-        model = None
-        names = self._joint_names
-        if self._feet_from_model or names is None:
-            from controller.robot.model import RobotModel
-            m = RobotModel(self.urdf_path)
-            names = names or tuple(m.joint_names)
-            model = m if self._feet_from_model else None
-        initial = getattr(self.controller, "initial", None)
-        base = (initial.base_pos_m, initial.base_quat_xyzw) if initial is not None else None
-        self._logger = RerunLogger(self._rec, names, self.limbs, self.thresholds, self.urdf_path,
-                                   self.rate_3d_hz, model, base)
-        self._logger.log_static(self.terrain)
-
-    def _log(self, rows: np.ndarray, events: list[Event]) -> None:
-        if not self.status.active or self._logger is None:
-            self.rows_discarded += len(rows)
-            return
+    def _receive(self) -> bool:
+        """Handle the process's messages; False when it is gone."""
+        conn = self._conn
         try:
-            self._logger.log_batch(rows, events, self.ring.dropped)
-        except Exception as exc:
-            self.rows_discarded += len(rows)
-            self._warn(f"rerun: logging a batch failed ({type(exc).__name__}: {exc})", once=True)
+            while conn.poll():
+                msg = conn.recv()
+                kind = msg[0]
+                if kind == "ready":
+                    r = msg[1]
+                    self.status = SinkStatus(active=r["active"], url=r["url"], web_url=r["web_url"],
+                                             messages=r["messages"], warnings=r["warnings"])
+                    for text in r["messages"]:
+                        if self._announce is not None:
+                            self._announce(text)
+                    for text in r["warnings"]:
+                        self._warn(text)
+                    self._ready.set()
+                elif kind == "warn":
+                    self._warn(msg[1])
+                elif kind == "done":
+                    self._done = True
+        except (EOFError, OSError):
+            return False
+        return True
 
-    def _say(self, msg: str) -> None:
-        if self._announce is not None:
-            self._announce(msg)
+    def _lost(self) -> None:
+        proc = self.process
+        if proc is not None:
+            proc.join(1.0)
+        if not self._done and not self._child_lost:
+            self._child_lost = True
+            code = proc.exitcode if proc is not None else None
+            self._warn(f"rerun: the telemetry process ended unexpectedly (exit code {code}); telemetry is off for "
+                       "the rest of the run and the rows it did not log are counted as dropped; control is unaffected")
+        self._ready.set()
 
-    def _warn(self, msg: str, once: bool = False) -> None:
-        if once and msg in self._warnings:
+    def _warn(self, msg: str) -> None:
+        if msg in self._warnings:
             return
         self._warnings.append(msg)
         warnings.warn(msg, TelemetryWarning, stacklevel=2)

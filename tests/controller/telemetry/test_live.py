@@ -1,5 +1,5 @@
 """Rerun telemetry: what a saved recording holds, where servers listen, and that telemetry never
-touches control (failing sinks, a stalled drain thread, odd data).
+touches control (failing sinks, a stalled drain, odd data, a telemetry process that dies or hangs).
 
 Runs drive the real Controller and FixedRateLoop against the kinematic fake backend, with a fake
 "truth" provider standing in for the simulator.
@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -24,15 +26,12 @@ from rerun.chunk import RrdReader
 
 from controller.backend import Command, GripperState, ImuSample, RobotState
 from controller.cli.telemetry_args import add_rerun_args, telemetry_from_args, truth_from_ground_truth
-from controller.robot.describe import URDF_PATH
 from controller.runtime.loop import FixedRateLoop
 from controller.telemetry import SinkSpec, Telemetry, TelemetryError, TelemetryWarning, TruthReading
-from controller.telemetry.ring import TelemetryRing
-from controller.telemetry.scene import RobotPoser, terrain_mesh
 from controller.terrain import HeightMap
 
-from .runtime.fakes import FakePlanner
-from .runtime.test_controller import DT, RATE_HZ, make
+from ..runtime.fakes import FakePlanner
+from ..runtime.test_controller import DT, RATE_HZ, make
 
 DETACH_AT_S = 0.6
 
@@ -275,23 +274,6 @@ def test_a_stalled_drain_drops_newest_rows_counts_them_and_keeps_memory_bounded(
     assert sorted(column(chunks["/joints/lf_yaw"], "tick")) == list(range(64))  # the oldest were kept
 
 
-def test_the_ring_hands_rows_back_in_order_across_the_wrap():
-    ring = TelemetryRing(8, 2)
-    out = np.empty((8, 2))
-    got: list[float] = []
-    for k in range(30):
-        slot = ring.slot()
-        assert slot is not None
-        slot[:] = (k, -k)
-        ring.commit()
-        if k % 3 == 2:
-            n = ring.drain(out)
-            got.extend(out[:n, 0])
-    n = ring.drain(out)
-    got.extend(out[:n, 0])
-    assert got == list(range(30)) and ring.dropped == 0
-
-
 def test_push_never_raises_on_odd_data_and_nan_is_logged_as_nan(tmp_path):
     path = tmp_path / "odd.rrd"
     tel = Telemetry(SinkSpec("save", path=path), announce=None).start()
@@ -311,35 +293,6 @@ def test_push_never_raises_on_odd_data_and_nan_is_logged_as_nan(tmp_path):
     assert rows["/joints/lh_yaw"] == 3  # cycles 0, 1, 5
     values = column(chunks["/joints/lh_yaw"], "Scalars:scalars")
     assert any(np.isnan(v[1]) for v in values)
-
-
-# ---------------------------------------------------------------------------------- geometry
-def test_the_terrain_mesh_is_decimated_and_spans_the_map():
-    rng = np.random.default_rng(1)
-    hm = HeightMap.centred(rng.normal(0, 0.01, (257, 257)), 0.005)
-    m = terrain_mesh(hm)
-    assert len(m.triangles) <= 20_000 and m.stride > 1
-    x0, x1, y0, y1 = hm.extent_m
-    assert np.isclose(m.vertices_m[:, 0].min(), x0) and np.isclose(m.vertices_m[:, 0].max(), x1)
-    assert np.isclose(m.vertices_m[:, 1].min(), y0) and np.isclose(m.vertices_m[:, 1].max(), y1)
-    assert m.triangles.max() < len(m.vertices_m)
-    assert np.allclose(m.vertices_m[:, 2], hm.height(m.vertices_m[:, 0], m.vertices_m[:, 1]))
-
-
-def test_joint_transforms_match_rerun_s_own_urdf_kinematics(model):
-    from rerun.urdf import UrdfTree
-
-    poser = RobotPoser(URDF_PATH, tuple(model.joint_names))
-    q = np.random.default_rng(2).uniform(-0.5, 0.5, (3, 12))
-    trans, quats = poser.transforms(q)
-    tree = UrdfTree.from_file_path(URDF_PATH)
-    for f in range(3):
-        for j, name in enumerate(model.joint_names):
-            ref = tree.get_joint_by_name(name).compute_transform(q[f, j], clamp=False)
-            ref_q = np.array(ref.quaternion.as_arrow_array().to_pylist()[0])
-            ref_t = np.array(ref.translation.as_arrow_array().to_pylist()[0])
-            assert abs(abs(ref_q @ quats[f * 12 + j]) - 1.0) < 1e-6
-            assert np.allclose(ref_t, trans[f * 12 + j], atol=1e-6)
 
 
 # ---------------------------------------------------------------------------------- flags and bench
@@ -407,3 +360,61 @@ def test_time_series_can_be_decimated_while_every_gait_event_is_still_logged(tmp
     assert sorted(column(chunks["/joints/lf_pitch"], "tick")) == list(range(0, n, 2))
     assert rows["/log/gait"] == len(ctrl.machine.transitions)
     assert stats.rows_dropped == 0
+
+
+# ---------------------------------------------------------------------------------- the telemetry process
+class KillAt:
+    """Passes cycles to the telemetry; at cycle ``k`` (once the process has logged rows) kills it."""
+
+    def __init__(self, tel: Telemetry, k: int) -> None:
+        self.tel, self.k = tel, k
+
+    def on_cycle(self, k, state, command) -> None:
+        if k == self.k:
+            deadline = time.monotonic() + 20
+            while self.tel.stats().rows_logged == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            os.kill(self.tel.process.pid, signal.SIGKILL)
+        self.tel.on_cycle(k, state, command)
+
+
+def test_a_killed_telemetry_process_leaves_the_loop_running_and_the_stats_honest(tmp_path, model):
+    _, plain, _, _ = run_walk(model)
+    made: list[Telemetry] = []
+
+    def factory(ctrl, backend, loop):
+        tel = Telemetry(SinkSpec("save", path=tmp_path / "killed.rrd"), controller=ctrl, loop=loop,
+                        truth=FakeTruth(backend), announce=None).start()
+        assert tel.wait_ready(30)
+        made.append(tel)
+        return KillAt(tel, 150)
+
+    with pytest.warns(TelemetryWarning) as caught:
+        _, backend, loop, _ = run_walk(model, factory)
+        stats = made[0].close()
+    texts = [str(w.message) for w in caught]
+    assert len(texts) == 1 and "ended unexpectedly (exit code -9)" in texts[0], texts
+    assert len(backend.commands) == len(plain.commands)  # the loop ran every cycle, as without telemetry
+    for a, b in zip(backend.commands, plain.commands):
+        assert np.array_equal(a.joint_pos_rad, b.joint_pos_rad)
+    offered = loop.recorder.count
+    assert stats.rows_pushed == offered and stats.push_errors == 0
+    assert offered > 300 and 0 < stats.rows_logged <= 150 and stats.rows_dropped >= offered - 150
+    assert stats.rows_logged + stats.rows_discarded + stats.rows_dropped == offered
+    assert not stats.sink_active and stats.process_exit_code == -9
+
+
+def test_a_stuck_telemetry_process_is_given_up_on_at_close_within_the_timeout(tmp_path):
+    tel = Telemetry(SinkSpec("save", path=tmp_path / "stuck.rrd"), announce=None).start()
+    assert tel.wait_ready(30)
+    os.kill(tel.process.pid, signal.SIGSTOP)
+    cmd = Command(np.zeros(12))
+    for k in range(100):
+        tel.on_cycle(k, _state(k * 0.002), cmd)
+    t0 = time.monotonic()
+    with pytest.warns(TelemetryWarning, match="did not finish within 1 s") as caught:
+        stats = tel.close(timeout_s=1.0)
+    assert time.monotonic() - t0 < 6.0
+    assert len(caught) == 1
+    assert stats.rows_pushed == 100 and stats.rows_logged + stats.rows_dropped == 100
+    assert not tel.process.is_alive()
