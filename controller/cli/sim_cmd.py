@@ -63,13 +63,15 @@ def check_sim_args(args: argparse.Namespace) -> None:
 
 def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=None,
              on_truth=None, *, max_s: float | None = None, truth_every: int = 1, spin_s: float = 2e-4,
-             realtime_os: bool = False) -> dict[str, Any]:
+             realtime_os: bool = False, sim_process: bool | None = None) -> dict[str, Any]:
     """Run one simulated walk for the parsed flags; returns the JSON summary.
 
     Telemetry follows the ``--rerun`` flags unless ``make_telemetry`` is given. ``on_truth(truth)``, if
     given, is called with the run's ``sim.truth.GroundTruth`` once the walk ends (e.g. to keep its time
     series, as `compare` does), so nothing extra runs on the loop. The keywords are for benchmarks:
     a time cap, ground truth every ``truth_every`` periods, the loop's spin window, OS real-time setup.
+    ``sim_process`` hosts the world in its own process (default: when paced to wall-clock, so the
+    physics runs on another core while the loop sleeps; unpaced, the loop waits for the physics anyway).
     """
     from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
@@ -80,15 +82,17 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     if make_telemetry is None:
         make_telemetry = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
+    if sim_process is None:
+        sim_process = bool(args.realtime)
     setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                      truth_every=truth_every)
-    spawn = setup.spawn
-    model = RobotModel(cfg.urdf_path)
-    initial = stance_from_joints(model, spawn.joint_pos_rad, spawn.base_pos_m, spawn.base_quat_xyzw)
+                      truth_every=truth_every, process=sim_process)
     backend = setup.backend
-    backend.open(1.0 / rate)
     steps = 4 * args.cycles
     try:
+        spawn = setup.spawn
+        model = RobotModel(cfg.urdf_path)
+        initial = stance_from_joints(model, spawn.joint_pos_rad, spawn.base_pos_m, spawn.base_quat_xyzw)
+        backend.open(1.0 / rate)
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate),
                           steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=on_cycle,
                           max_s=max_s or walk_time_limit_s(cfg, steps),
@@ -102,6 +106,7 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
         on_truth(setup.truth)
     summary = walk_summary(result, args.planner)
     summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], setup.truth))
+    summary["sim_process"] = not setup.in_process
     return summary
 
 
