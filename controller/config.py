@@ -114,6 +114,8 @@ class RampConfig:
     c2: float = num(1.75, "1/(N m) (weight of max |dL_ang/dt|)", ge=0.0)
     c3: float = num(30.0, "1/m (weight of the step-height error)", ge=0.0)
     h_add_m: float = num(0.02, "m", ge=0.0, le=0.2)
+    swing_clearance_m: float = num(0.005, "m (palm above the terrain along the swing; 0: the paper's LRST)", ge=0.0,
+                                   le=0.05)
     alpha: str = text("auto", ("auto", "fixed"))
     alpha_fixed: float = num(0.3, "fraction", ge=0.0, le=1.0)
     w_min: float = num(1.2e-3, "m^3 (manipulability sqrt(det(J J^T)))", ge=0.0)

@@ -25,16 +25,49 @@ def _disk_offsets(radius_m: float, spacing_m: float) -> tuple[np.ndarray, np.nda
     return xy, lift
 
 
-def resting_height_m(terrain: Terrain, x_m: float, y_m: float, palm_radius_m: float) -> float:
-    """Height of the foot frame when the palm sphere, centred above (x, y), rests on the terrain.
+def resting_heights_m(terrain: Terrain, xy_m: np.ndarray, palm_radius_m: float) -> np.ndarray:
+    """Height of the foot frame when the palm sphere, centred above each (x, y) of (K, 2), rests on the terrain.
 
     Each terrain point under the sphere pushes the sphere up to at least its height minus the sphere's
-    rise above its bottom there; the highest such push wins. The disk is sampled at a quarter of the
-    map's resolution (or of the radius, whichever is finer), so no grid feature slips between samples.
+    rise above its bottom there; the highest such push wins. The disk is sampled at a twelfth of the
+    map's resolution (or of the radius, whichever is finer): on rough ground (Hurst 0.3, slopes of 5:1
+    between grid points) a quarter left the palm up to 3 mm low.
     """
+    xy_m = np.atleast_2d(np.asarray(xy_m, float))
     if palm_radius_m <= 0.0:
-        return float(terrain.height(x_m, y_m))
-    spacing = min(getattr(terrain, "resolution_m", palm_radius_m), palm_radius_m) / 4.0
-    xy, lift = _disk_offsets(palm_radius_m, spacing)
-    heights = terrain.height(x_m + xy[:, 0], y_m + xy[:, 1])
-    return float(np.max(heights - lift))
+        return np.asarray(terrain.height(xy_m[:, 0], xy_m[:, 1]), float)
+    spacing = min(getattr(terrain, "resolution_m", palm_radius_m), palm_radius_m) / 12.0
+    off, lift = _disk_offsets(palm_radius_m, spacing)
+    heights = terrain.height(xy_m[:, 0, None] + off[None, :, 0], xy_m[:, 1, None] + off[None, :, 1])
+    return np.max(heights - lift[None, :], axis=1)
+
+
+def resting_height_m(terrain: Terrain, x_m: float, y_m: float, palm_radius_m: float) -> float:
+    """:func:`resting_heights_m` of one point."""
+    return float(resting_heights_m(terrain, np.array([[x_m, y_m]]), palm_radius_m)[0])
+
+
+def rest_field_m(terrain: Terrain, x0_m: float, y0_m: float, step_m: float, nx: int, ny: int,
+                 palm_radius_m: float, oversample: int = 3) -> np.ndarray:
+    """:func:`resting_heights_m` on the regular grid x0 + i step, y0 + j step ((nx, ny)), at once.
+
+    The terrain is sampled once on a lattice ``oversample`` times finer than the grid; each node takes
+    the highest push of the sphere's disk over that lattice (one whole-grid maximum per disk offset).
+    """
+    fine = step_m / oversample
+    r = int(np.ceil(palm_radius_m / fine))
+    ix = np.arange(-r, (nx - 1) * oversample + r + 1)
+    iy = np.arange(-r, (ny - 1) * oversample + r + 1)
+    X, Y = np.meshgrid(x0_m + fine * ix, y0_m + fine * iy, indexing="ij")
+    z = np.asarray(terrain.height(X, Y), float)
+    out = np.full((nx, ny), -np.inf)
+    span_x, span_y = (nx - 1) * oversample + 1, (ny - 1) * oversample + 1
+    for a in range(-r, r + 1):
+        for b in range(-r, r + 1):
+            d2 = (a * fine) ** 2 + (b * fine) ** 2
+            if d2 > palm_radius_m ** 2 * (1.0 + 1e-12):
+                continue
+            lift = palm_radius_m - np.sqrt(palm_radius_m ** 2 - d2)
+            view = z[r + a:r + a + span_x:oversample, r + b:r + b + span_y:oversample]
+            np.maximum(out, view - lift, out=out)
+    return out

@@ -59,10 +59,72 @@ class LrstResult:
     max_dlin_n: float
     max_dang_nm: float
     swing_height_m: float
+    min_clearance_m: float  # least height over what the ground needs (+inf without a ground profile)
     evaluations: int
     iterations: int
     converged: bool
     time_s: float
+
+
+@dataclass(frozen=True)
+class GroundProfile:
+    """What a swing must clear: where the palm would rest on the terrain around the stride (foot-frame
+    heights on a small regular world grid), and the clearance wanted above that.
+
+    The clearance ramps in over ``ramp_m`` of horizontal distance from the start and end feet, so
+    lift-off and touchdown go steeply up and down instead of grazing the ground (a palm that lingers
+    within a millimetre of a slope for the swing's slow last tenth touches it early and drags);
+    ``sunk_m`` (start, end) is how far each end foot already sits below the rest height (pressed into
+    the compliant ground), faded across the stride so the ends are never asked to rise at once.
+    ``rest_m`` is for a vertical tibia (palm centre ``palm_radius_m`` above the foot point);
+    ``palm_offsets_m`` (start, end) is where the palm centre really is from the foot point at the two
+    ends' postures (a leaning tibia puts it beside the foot), blended across the stride.
+    """
+
+    x0_m: float
+    y0_m: float
+    step_m: float
+    rest_m: np.ndarray  # (nx, ny)
+    clearance_m: float
+    ends_xy_m: np.ndarray  # (2, 2) start and end foot (x, y)
+    ramp_m: float
+    sunk_m: tuple[float, float] = (0.0, 0.0)
+    palm_radius_m: float = 0.0
+    palm_offsets_m: np.ndarray | None = None  # (2, 3) world; None: the tibia stands vertical
+
+    def need(self, xy_m: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Least foot height at (N, 2) world points at stride fractions u (N,); its gradient in x, y
+        (N, 2) and its derivative in u (N,). Bilinear in the grid; clamped to the grid's edge."""
+        nx, ny = self.rest_m.shape
+        if self.palm_offsets_m is None:
+            at, lean, dat_du, dlean_du = xy_m, 0.0, 0.0, 0.0
+        else:
+            e0, e1 = self.palm_offsets_m
+            e = (1.0 - u)[:, None] * e0 + u[:, None] * e1
+            at = xy_m + e[:, :2]
+            lean = self.palm_radius_m - e[:, 2]  # 0 for a vertical tibia
+            dat_du, dlean_du = (e1 - e0)[:2], -(e1 - e0)[2]
+        fx = np.clip((at[:, 0] - self.x0_m) / self.step_m, 0.0, nx - 1.000001)
+        fy = np.clip((at[:, 1] - self.y0_m) / self.step_m, 0.0, ny - 1.000001)
+        ix, iy = fx.astype(int), fy.astype(int)
+        tx, ty = fx - ix, fy - iy
+        z = self.rest_m
+        z00, z10, z01, z11 = z[ix, iy], z[ix + 1, iy], z[ix, iy + 1], z[ix + 1, iy + 1]
+        rest = (z00 * (1 - tx) + z10 * tx) * (1 - ty) + (z01 * (1 - tx) + z11 * tx) * ty
+        grad = np.stack([((z10 - z00) * (1 - ty) + (z11 - z01) * ty) / self.step_m,
+                         ((z01 - z00) * (1 - tx) + (z11 - z10) * tx) / self.step_m], axis=1)
+        rel = xy_m[:, None, :] - self.ends_xy_m[None]  # (N, 2 ends, 2)
+        dist = np.sqrt((rel * rel).sum(axis=2))
+        near = np.argmin(dist, axis=1)
+        d = dist[np.arange(len(xy_m)), near]
+        ramping = d < self.ramp_m
+        margin = self.clearance_m * np.where(ramping, d / self.ramp_m, 1.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            direction = np.where((d > 1e-12)[:, None], rel[np.arange(len(xy_m)), near] / d[:, None], 0.0)
+        s0, s1 = self.sunk_m
+        du = (s0 - s1) + dlean_du + grad @ np.broadcast_to(dat_du, (2,))
+        grad = grad + np.where(ramping[:, None], self.clearance_m / self.ramp_m * direction, 0.0)
+        return rest + lean + margin - ((1.0 - u) * s0 + u * s1), grad, du
 
 
 def chord_height(p_w: np.ndarray, start_m: np.ndarray, end_m: np.ndarray, s: np.ndarray
@@ -229,8 +291,9 @@ class SwingProblem:
 
     def __init__(self, chain: LimbChain, base_pos_m: np.ndarray, base_rot: np.ndarray, start_m: np.ndarray,
                  end_m: np.ndarray, duration_s: float, sample_dt_s: float, weights: LrstWeights,
-                 margin_rad: float) -> None:
+                 margin_rad: float, ground: GroundProfile | None = None) -> None:
         self.chain = chain
+        self.ground = ground
         self.planar = PlanarLimb(chain)
         self.base_pos = np.asarray(base_pos_m, float)
         self.R = np.asarray(base_rot, float)
@@ -268,6 +331,15 @@ class SwingProblem:
         self._Th_in = np.concatenate([grad_in[:, None] * self._Wf[0], grad_in[:, None] * self._Wf[1]])  # (6, N)
         self._Th_out = np.zeros((6, n))
         self._Th_out[2], self._Th_out[5] = self._Wf[0], self._Wf[1]
+        # d u / d x of the samples' stride fraction (where the chord is interior); d p_world / d x
+        self._Tw = np.zeros((6, 3, n))
+        for j in range(6):
+            self._Tw[j, j % 3] = self._Wf[j // 3]
+        self._Tu = np.zeros((6, n))
+        if self._dxy2 > 1e-12:
+            for j in range(6):
+                if j % 3 < 2:
+                    self._Tu[j] = self._Wf[j // 3] * d[j % 3] / self._dxy2
         pl = self.planar
         self._geom = np.array([*g.hip_m, g.hip_yaw_rad, *g.coxa_m, g.femur_m, g.tibia_m], float)
         self._planar_consts = (pl._KX.astype(float), pl._KZ.astype(float), pl._x0.astype(float),
@@ -292,8 +364,9 @@ class SwingProblem:
         """(B, N, 3) world foot samples for (B, 6) free points."""
         return self.fixed + self.W0[:, 3, None] * X[:, None, :3] + self.W0[:, 4, None] * X[:, None, 3:]
 
-    def _height(self, p_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Heights (..., N) of world samples (..., N, 3) above the chord, and where the chord is interior."""
+    def _height(self, p_w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Heights (..., N) of world samples (..., N, 3) above the chord, their stride fraction u in [0, 1],
+        and where the chord is interior."""
         d = self.end - self.start
         if self._dxy2 > 1e-12:
             u = ((p_w[..., 0] - self.start[0]) * d[0] + (p_w[..., 1] - self.start[1]) * d[1]) / self._dxy2
@@ -302,7 +375,14 @@ class SwingProblem:
         else:
             u = np.broadcast_to(self.s, p_w.shape[:-1])
             inside = np.zeros(u.shape, bool)
-        return p_w[..., 2] - (self.start[2] + u * d[2]), inside
+        return p_w[..., 2] - (self.start[2] + u * d[2]), u, inside
+
+    def clearance(self, p_w: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Height over what the ground needs (m) at the interior samples of one path (N, 3); +inf
+        without a ground profile."""
+        if self.ground is None:
+            return np.full(len(p_w) - 2, np.inf)
+        return p_w[1:-1, 2] - self.ground.need(p_w[1:-1, :2], u[1:-1])[0]
 
     # ------------------------------------------------------------------ evaluation
     def values(self, X: np.ndarray) -> dict:
@@ -317,19 +397,21 @@ class SwingProblem:
         lin, ang = self.planar.rates(theta, self.dt)
         f_lin = np.sqrt((lin * lin).sum(axis=0))
         f_ang = np.sqrt((ang * ang).sum(axis=0))
-        h, _ = self._height(p_w)
+        h, u, _ = self._height(p_w)
         th = theta[:, 1:-1]
         slack = np.stack([th[..., 0] - self.lo[0], self.hi[0] - th[..., 0], th[..., 1] - self.lo[1],
                           self.hi[1] - th[..., 1], self.c3_max - c3[:, 1:-1], c3[:, 1:-1] - self.c3_min], axis=1)
-        return {"f_lin": f_lin, "f_ang": f_ang, "h": h, "slack": slack}
+        clear = np.stack([self.clearance(p_w[b], u[b]) for b in range(B)])
+        return {"f_lin": f_lin, "f_ang": f_ang, "h": h, "slack": slack, "clear": clear}
 
     def evaluate(self, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, ...]:
         """One candidate's per-sample figures and, if asked, their exact derivatives w.r.t. x (6,).
 
-        Returns f_lin (N-2,), f_ang (N-2,), h (N,), slack (6, N-2) and, with ``jacobian``, the same
-        with a leading axis of 6 (d/dx_j). Forward mode by hand through the path (linear in x), the
-        closed-form IK (its derivative is J_m^-1 written out), the link CoMs, the central differences
-        and the norms, compiled (:mod:`controller.planning.lrst_kernel`). The same numbers as :meth:`values`.
+        Returns f_lin (N-2,), f_ang (N-2,), h (N,), slack (6, N-2), clearance (N-2,) and, with
+        ``jacobian``, the same with a leading axis of 6 (d/dx_j). Forward mode by hand through the path
+        (linear in x), the closed-form IK (its derivative is J_m^-1 written out), the link CoMs, the
+        central differences and the norms, compiled (:mod:`controller.planning.lrst_kernel`). The same
+        numbers as :meth:`values`.
         """
         self.evaluations += 1
         x = np.asarray(x, float)
@@ -339,40 +421,63 @@ class SwingProblem:
         f_lin, f_ang, slack, Tf_lin, Tf_ang, Ts = swing_figures(
             p, self._Txh, self._Tyh, self._Tz, self._geom, *self._planar_consts, self.dt, self._bounds,
             bool(jacobian))
-        h, inside = self._height((self.fixed + self._Wf.T @ x.reshape(2, 3)).reshape(1, -1, 3))
-        h, inside = h[0], inside[0]
+        p_w = self.fixed + self._Wf.T @ x.reshape(2, 3)
+        h, u, inside = self._height(p_w[None])
+        h, u, inside = h[0], u[0], inside[0]
+        if self.ground is None:
+            clear = np.full(len(h) - 2, np.inf)
+        else:
+            need, dxy, du = self.ground.need(p_w[1:-1, :2], u[1:-1])
+            clear = p_w[1:-1, 2] - need
         if not jacobian:
-            return f_lin, f_ang, h, slack
+            return f_lin, f_ang, h, slack, clear
         Th = np.where(inside, self._Th_in, self._Th_out)
-        return f_lin, f_ang, h, slack, Tf_lin, Tf_ang, Th, Ts
+        if self.ground is None:
+            Tclear = np.zeros((6, len(clear)))
+        else:
+            Tw = self._Tw[..., 1:-1]
+            Tclear = (Tw[:, 2] - dxy[:, 0] * Tw[:, 0] - dxy[:, 1] * Tw[:, 1]
+                      - du * np.where(inside, self._Tu, 0.0)[:, 1:-1])
+        return f_lin, f_ang, h, slack, clear, Tf_lin, Tf_ang, Th, Ts, Tclear
 
     # ------------------------------------------------------------------ the epigraph NLP
     def _parts(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Constraint functions of x (without the s terms) and their gradients (m, 6) (cached on x)."""
+        """Constraint functions of x (without the s terms) and their gradients (m, 6) (cached on x).
+
+        Rows: |dL_lin/dt| (N-2), |dL_ang/dt| (N-2), the height error twice (+, -), the smallest slack
+        of each joint bound (6), then the ground clearance of every interior sample (N-2, mm).
+        """
         key = x.tobytes()
         if key != self._key:
-            f_lin, f_ang, h, slack, Tl, Ta, Th, Ts = self.evaluate(x)
+            f_lin, f_ang, h, slack, clear, Tl, Ta, Th, Ts, Tc = self.evaluate(x)
             i = int(np.argmax(h))
             e = (self.w.step_height_m - h[i]) / self.scale[2]
             Te = -Th[:, i] / self.scale[2]
             j = np.argmin(slack, axis=1)
             k = np.arange(6)
-            vals = np.concatenate([f_lin / self.scale[0], f_ang / self.scale[1], [e, -e], slack[k, j]])
-            G = np.concatenate([Tl / self.scale[0], Ta / self.scale[1], Te[:, None], -Te[:, None], Ts[:, k, j]], axis=1)
+            vals = np.concatenate([f_lin / self.scale[0], f_ang / self.scale[1], [e, -e], slack[k, j],
+                                   np.minimum(clear, 1.0) * _CLEAR_SCALE])
+            G = np.concatenate([Tl / self.scale[0], Ta / self.scale[1], Te[:, None], -Te[:, None], Ts[:, k, j],
+                                Tc * _CLEAR_SCALE], axis=1)
             self._key, self._val = key, (vals, G.T)
         return self._val
 
-    def figures(self, x: np.ndarray) -> tuple[float, float, float, bool]:
-        """True max |dL_lin/dt|, max |dL_ang/dt|, swing height, and whether every sample is in limits."""
-        f_lin, f_ang, h, slack = self.evaluate(np.asarray(x, float), jacobian=False)
-        return float(f_lin.max()), float(f_ang.max()), float(h.max()), bool(np.all(slack >= -1e-9))
+    def figures(self, x: np.ndarray) -> tuple[float, float, float, bool, float]:
+        """True max |dL_lin/dt|, max |dL_ang/dt|, swing height, whether every sample is in limits, and
+        the least ground clearance (m; +inf without a ground profile)."""
+        f_lin, f_ang, h, slack, clear = self.evaluate(np.asarray(x, float), jacobian=False)
+        return (float(f_lin.max()), float(f_ang.max()), float(h.max()), bool(np.all(slack >= -1e-9)),
+                float(clear.min()))
 
     def true_cost(self, x: np.ndarray) -> float:
         """The paper's cost with true maxima (what a swing is judged by)."""
-        f_lin, f_ang, h, _ = self.figures(x)
+        f_lin, f_ang, h, _, _ = self.figures(x)
         return self.w.c1 * f_lin + self.w.c2 * f_ang + self.w.c3 * abs(self.w.step_height_m - h)
 
 
+_CLEAR_SCALE = 1e3  # clearance rows in mm (the other rows are O(1) too)
+_CLEAR_BAND_M = 3e-3  # samples within this of the ground (or below) are kept as clearance constraints
+_CLEAR_TOL_M = 1e-4  # a left-out sample may dip this far below what the ground needs before it is added
 _PASSES = 4  # SLSQP runs, each with the rate constraints near the current peaks (plus the earlier ones)
 _KEEP = 0.5  # local peaks of a rate at least this fraction of its max are kept as constraints ...
 _HALF_WIDTH = 3  # ... with this many samples either side (fewer constraints: SLSQP's QP costs ~m^2)
@@ -392,20 +497,27 @@ def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, 
                    ftol: float = 1e-7) -> LrstResult:
     """Solve the LRST problem; raises PlanningError if no sampled swing stays inside the joint limits.
 
-    Starts from the better (in limits first, then cost) of the default guess and the warm start.
+    Starts from the best (in limits first, then clear of the ground, then cost) of the default guess
+    and the warm start. A swing that cannot clear the ground everywhere is returned as the one that
+    comes closest (its ``min_clearance_m`` says by how much it fails).
     """
     t0 = time.perf_counter()
     problem.evaluations = 0
     guesses = [problem.default_guess()]
     if warm_start is not None and np.all(np.isfinite(warm_start)):
         guesses.append(np.asarray(warm_start, float))
-    scored = [(not fig[3], problem.w.c1 * fig[0] + problem.w.c2 * fig[1]
-               + problem.w.c3 * abs(problem.w.step_height_m - fig[2]), k, fig)
-              for k, fig in enumerate(problem.figures(x) for x in guesses)]
-    _, _, k0, fig0 = min(scored)
-    x0 = guesses[k0]
+
+    def rank(fig: tuple) -> tuple:
+        cost = problem.w.c1 * fig[0] + problem.w.c2 * fig[1] + problem.w.c3 * abs(problem.w.step_height_m - fig[2])
+        dip = max(-fig[4], 0.0)  # how far the swing goes below what the ground needs
+        return (not fig[3], dip if dip > _CLEAR_TOL_M else 0.0, cost)
+
+    figs = [problem.figures(x) for x in guesses]
+    k0 = min(range(len(guesses)), key=lambda k: rank(figs[k]))
+    x0, fig0 = guesses[k0], figs[k0]
     problem.scale = np.array([max(fig0[0], 1e-9), max(fig0[1], 1e-12), max(problem.w.step_height_m, 1e-6) * 0.01])
     n1 = len(problem.s) - 2
+    c0 = 2 * n1 + 8  # first clearance row
     v0 = problem._parts(x0)[0]
     w = np.array([problem.w.c1 * problem.scale[0], problem.w.c2 * problem.scale[1], problem.w.c3 * problem.scale[2]])
     grad = np.concatenate([np.zeros(6), w])
@@ -414,10 +526,13 @@ def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, 
     res = None
     iterations = 0
     for _ in range(_PASSES):
-        # the rate constraints kept: around every local peak at the current point, plus the earlier ones
+        # constraints kept: the rates around every local peak at the current point, the samples near
+        # (or below) the ground, plus the earlier ones
         v = problem._parts(z[:6])[0]
-        rows = np.union1d(rows, np.concatenate([_near_peaks(v[:n1]), n1 + _near_peaks(v[n1:2 * n1])]))
-        idx = np.concatenate([rows, 2 * n1 + np.arange(8)])
+        near_ground = np.flatnonzero(v[c0:] < _CLEAR_BAND_M * _CLEAR_SCALE)
+        rows = np.union1d(rows, np.concatenate([_near_peaks(v[:n1]), n1 + _near_peaks(v[n1:2 * n1]),
+                                                c0 + near_ground]))
+        idx = np.concatenate([rows[rows < c0], 2 * n1 + np.arange(8), rows[rows >= c0]])
         sign = np.where(idx < 2 * n1 + 2, -1.0, 1.0)
         S = np.zeros((len(idx), 3))
         S[idx < n1, 0] = 1.0
@@ -441,22 +556,23 @@ def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, 
             break
         z = np.asarray(res.x, float)
         v = problem._parts(z[:6])[0]
-        # done when no rate left out exceeds its bound (the kept ones hold to SLSQP's tolerance)
-        if v[:n1].max() <= z[6] * (1.0 + _EPI_TOL) and v[n1:2 * n1].max() <= z[7] * (1.0 + _EPI_TOL):
+        # done when no rate left out exceeds its bound and no sample left out dips into the ground
+        # (the kept ones hold to SLSQP's tolerance)
+        if v[:n1].max() <= z[6] * (1.0 + _EPI_TOL) and v[n1:2 * n1].max() <= z[7] * (1.0 + _EPI_TOL) \
+                and v[c0:].min() >= -_CLEAR_TOL_M * _CLEAR_SCALE:
             break
-    candidates = [z[:6], x0]
     scored = []
-    for x in candidates:
+    for x in (z[:6], x0):
         if not np.all(np.isfinite(x)):
             continue
-        f_lin, f_ang, h, ok = problem.figures(x)
-        if ok:
-            cost = problem.w.c1 * f_lin + problem.w.c2 * f_ang + problem.w.c3 * abs(problem.w.step_height_m - h)
-            scored.append((cost, f_lin, f_ang, h, x))
+        fig = problem.figures(x)
+        if fig[3]:
+            scored.append((rank(fig), fig, x))
     if not scored:
         raise PlanningError(f"{problem.chain.limb}: no swing from {np.round(problem.start, 4).tolist()} to "
                             f"{np.round(problem.end, 4).tolist()} m stays inside the joint limits")
-    cost, f_lin, f_ang, h, best = min(scored, key=lambda r: r[0])
+    (_, _, cost), (f_lin, f_ang, h, _, clear), best = min(scored, key=lambda r: r[0])
     return LrstResult(points_m=problem.points(best), free_m=best, cost=cost, max_dlin_n=f_lin, max_dang_nm=f_ang,
-                      swing_height_m=h, evaluations=problem.evaluations, iterations=iterations,
-                      converged=bool(res is not None and res.success), time_s=time.perf_counter() - t0)
+                      swing_height_m=h, min_clearance_m=clear, evaluations=problem.evaluations,
+                      iterations=iterations, converged=bool(res is not None and res.success),
+                      time_s=time.perf_counter() - t0)

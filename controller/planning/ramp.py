@@ -20,11 +20,11 @@ from controller.config import Config
 from controller.errors import PlanningError
 from controller.planning.baseline import baseline_swing
 from controller.planning.bezier import SwingCurve
-from controller.planning.foothold import resting_height_m
+from controller.planning.foothold import resting_height_m, rest_field_m
 from controller.planning.geometry import quat_to_rot
 from controller.planning import limbs_kernel, lrst_kernel
 from controller.planning.limbs import RobotTerms
-from controller.planning.lrst import LrstWeights, SwingProblem, chord_height, optimize_swing
+from controller.planning.lrst import GroundProfile, LrstWeights, SwingProblem, chord_height, optimize_swing
 from controller.planning.momentum import AlphaRule, distribute
 from controller.planning.stance import BasePose, collision_lift_m, interpolate_pose, lower_face_points, stance_pose
 from controller.planning.step import PlanFigures, StanceState, StepPlan, Trajectory
@@ -48,6 +48,7 @@ class PlannerParams:
     c2: float = 1.75
     c3: float = 30.0
     h_add_m: float = 0.02
+    swing_clearance_m: float = 0.005  # palm above the ground along the swing (0: the paper's LRST, chord only)
     alpha_mode: str = "auto"
     alpha_fixed: float = 0.3
     w_min: float = 1.2e-3
@@ -67,6 +68,7 @@ class PlannerParams:
         return cls(order=tuple(g.order), stride_m=g.stride_m, step_height_m=g.step_height_m,
                    heading_deg=g.heading_deg, swing_s=g.swing_s, base_move_s=g.base_move_s,
                    nominal_height_m=cfg.stance.height_m, c1=r.c1, c2=r.c2, c3=r.c3, h_add_m=r.h_add_m,
+                   swing_clearance_m=r.swing_clearance_m,
                    alpha_mode=r.alpha, alpha_fixed=r.alpha_fixed, w_min=r.w_min, w_max=r.w_max,
                    sample_dt_s=r.sample_dt_s, joint_margin_rad=cfg.robot.joint_limit_margin_rad,
                    dt_s=dt_s if dt_s is not None else 1.0 / cfg.loop.rate_hz,
@@ -215,10 +217,23 @@ class _PlannerBase(ABC):
         new_feet = feet.copy()
         new_feet[i] = foothold
         target, plane = stance_pose(new_feet, p.nominal_height_m, R0[:, 0])
+        # the palm is a sphere on the tibia: where the tibia will lean at the step's end, its centre is
+        # beside the foot point (2-3 mm on rough ground, which a 50 deg slope turns into 3 mm of height);
+        # rest that sphere on the terrain, then fit the stance again
+        palm_end = self._palm_offset(limb, target.pos_m, target.rot, foothold)
+        if palm_end is not None:
+            r = model.palm_radius_m
+            foothold[2] = resting_height_m(self.terrain, foothold[0] + palm_end[0], foothold[1] + palm_end[1], r) \
+                + r - palm_end[2]
+            new_feet[i] = foothold
+            target, plane = stance_pose(new_feet, p.nominal_height_m, R0[:, 0])
+        j0 = start.joints_rad[3 * i:3 * i + 3]
+        palm_start = R0 @ (model.palm_centres_base(limb, j0) - model.limb_fk(limb, j0))
+        palm = np.array([palm_start, palm_end if palm_end is not None else palm_start])
 
         k_sw = max(2, int(math.ceil(p.swing_s / p.dt_s - 1e-9)))
         t_sw = np.arange(k_sw + 1) * p.dt_s
-        sw = self._swing(start, R0, feet, i, foothold, t_sw)
+        sw = self._swing(start, R0, feet, i, foothold, t_sw, palm)
 
         post = BasePose(pos_m=sw.base_pos[-1], rot=quat_to_rot(sw.base_quat[-1]), quat_xyzw=sw.base_quat[-1])
         lift = (collision_lift_m(self.terrain, post, target, self.face, p.h_add_m)
@@ -248,8 +263,19 @@ class _PlannerBase(ABC):
 
     @abstractmethod
     def _swing(self, start: StanceState, R0: np.ndarray, feet: np.ndarray, i: int, foothold: np.ndarray,
-               t: np.ndarray) -> _Swing:
-        """The swing phase at the control-rate times ``t``."""
+               t: np.ndarray, palm_offsets_m: np.ndarray) -> _Swing:
+        """The swing phase at the control-rate times ``t``; ``palm_offsets_m`` (2, 3): the palm centre
+        from the foot point (world) at the start and end postures."""
+
+    def _palm_offset(self, limb: str, base_pos_m: np.ndarray, base_rot: np.ndarray, foot_m: np.ndarray
+                     ) -> np.ndarray | None:
+        """Palm centre minus foot point (world) with the foot at ``foot_m`` and the base at the pose;
+        None where the foot is out of reach (the stance's own IK then says so)."""
+        local = (np.asarray(foot_m, float) - base_pos_m) @ base_rot
+        ang, ok = self.model.limb_ik_batch(limb, local[None], self.p.joint_margin_rad)
+        if not ok[0]:
+            return None
+        return base_rot @ (self.model.palm_centres_base(limb, ang[0]) - local)
 
     # ------------------------------------------------------------------ helpers
     def _ik_all(self, pos: np.ndarray, R: np.ndarray, feet_world: np.ndarray, swing: tuple[int, np.ndarray] | None,
@@ -304,6 +330,12 @@ class _PlannerBase(ABC):
         return rates_out[0][0], rates_out[0][1], float(min(m.min() for m in margins))
 
 
+_GROUND_STEP_M = 0.0025  # grid of the palm-rest heights a swing must clear (half the terrain's 5 mm)
+_GROUND_BAND_M = 0.015  # ... around the stride's start-end rectangle
+_GROUND_RAMP_M = 0.004  # the clearance is reached this far (horizontally) from the start and end feet: lift-off
+# and touchdown go steeply up and down, not grazing a slope for the swing's slow last tenth
+
+
 class RampPlanner(_PlannerBase):
     """The paper's method: LRST swing + momentum distribution + regression-plane stance + collision lift."""
 
@@ -317,13 +349,33 @@ class RampPlanner(_PlannerBase):
         self._warm: dict[int, np.ndarray] = {}
         lrst_kernel.warm_up()
 
+    def _ground(self, start_m: np.ndarray, end_m: np.ndarray, palm_offsets_m: np.ndarray) -> GroundProfile | None:
+        """What the swing from ``start_m`` to ``end_m`` must clear: where the palm would rest on the terrain
+        in a band around the stride, plus ``swing_clearance_m``."""
+        c = self.p.swing_clearance_m
+        if c <= 0.0:
+            return None
+        lo = np.minimum(start_m[:2], end_m[:2]) - _GROUND_BAND_M
+        hi = np.maximum(start_m[:2], end_m[:2]) + _GROUND_BAND_M
+        nx, ny = (np.ceil((hi - lo) / _GROUND_STEP_M).astype(int) + 1)
+        rest = rest_field_m(self.terrain, float(lo[0]), float(lo[1]), _GROUND_STEP_M, int(nx), int(ny),
+                            self.model.palm_radius_m)
+        ends = np.array([start_m[:2], end_m[:2]], float)
+        grid = dict(x0_m=float(lo[0]), y0_m=float(lo[1]), step_m=_GROUND_STEP_M, rest_m=rest, clearance_m=c,
+                    ends_xy_m=ends, ramp_m=_GROUND_RAMP_M, palm_radius_m=self.model.palm_radius_m,
+                    palm_offsets_m=np.asarray(palm_offsets_m, float))
+        # how far the end feet sit below what the field says (never ask them to rise at once)
+        at_ends = GroundProfile(**grid).need(ends, np.array([0.0, 1.0]))[0]
+        sunk = np.maximum(at_ends - np.array([start_m[2], end_m[2]]), 0.0)
+        return GroundProfile(**grid, sunk_m=(float(sunk[0]), float(sunk[1])))
+
     def _swing(self, start: StanceState, R0: np.ndarray, feet: np.ndarray, i: int, foothold: np.ndarray,
-               t: np.ndarray) -> _Swing:
+               t: np.ndarray, palm_offsets_m: np.ndarray) -> _Swing:
         p = self.p
         T = float(t[-1])
         chain = self.terms.chains[i]
         problem = SwingProblem(chain, start.base_pos_m, R0, feet[i], foothold, T, p.sample_dt_s, self.weights,
-                               p.joint_margin_rad)
+                               p.joint_margin_rad, ground=self._ground(feet[i], foothold, palm_offsets_m))
         warm = self._warm.get(i)
         res = optimize_swing(problem, None if warm is None else np.concatenate([feet[i], foothold]) + warm)
         self._warm[i] = res.free_m - np.concatenate([feet[i], foothold])
@@ -375,7 +427,7 @@ class BaselinePlanner(_PlannerBase):
     collision_lift = False
 
     def _swing(self, start: StanceState, R0: np.ndarray, feet: np.ndarray, i: int, foothold: np.ndarray,
-               t: np.ndarray) -> _Swing:
+               t: np.ndarray, palm_offsets_m: np.ndarray) -> _Swing:
         T = float(t[-1])
         path, _ = baseline_swing(feet[i], foothold, self.p.step_height_m, T, t)
         n = len(t)

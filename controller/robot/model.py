@@ -271,6 +271,21 @@ class RobotModel:
         p = np.stack([g.hip_m[0] + cy * x_h - sy * y_h, g.hip_m[1] + sy * x_h + cy * y_h, g.hip_m[2] + z], axis=1)
         return p[0] if np.ndim(joints_rad) == 1 else p
 
+    def palm_centres_base(self, limb: str, joints_rad: np.ndarray) -> np.ndarray:
+        """Centre of the palm sphere in the base frame for one limb's joint angles ((3,) or (N, 3)).
+
+        The sphere sits on the tibia axis, ``palm_radius_m`` back from the foot point, so the foot point
+        is the palm's lowest point only while the tibia stands vertical; a leaning tibia puts the centre
+        beside the foot point (what a foothold on a slope must allow for).
+        """
+        g = self.limb_geometry[self.limb_index(limb)]
+        th = np.atleast_2d(np.asarray(joints_rad, dtype=float))
+        psi = g.hip_yaw_rad + th[:, 0]
+        t23 = th[:, 1] + th[:, 2]
+        tibia = np.stack([np.cos(psi) * np.cos(t23), np.sin(psi) * np.cos(t23), np.sin(t23)], axis=1)
+        c = self.limb_fk(limb, th) - self.palm_radius_m * tibia
+        return c[0] if np.ndim(joints_rad) == 1 else c
+
     def _solve_raw(self, g: LimbGeometry, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Closed-form angles (N, 3), and whether each point is within reach.
 

@@ -52,6 +52,23 @@ def test_feet_match_pybullet_for_random_poses(model, bullet):
         np.testing.assert_allclose(ours, theirs, atol=1e-6)
 
 
+def test_palm_sphere_centres_match_pybullets_foot_links(model, bullet):
+    """The palm sphere sits on the tibia axis behind the foot point: its centre is where pybullet puts
+    the foot link's centre of mass (the URDF places both at the sphere's centre)."""
+    cid, body, index, links = bullet
+    rng = np.random.default_rng(RNG_SEED + 1)
+    local_pos, local_orn = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
+    p.resetBasePositionAndOrientation(body, *p.multiplyTransforms([0, 0, 0], [0, 0, 0, 1], local_pos, local_orn),
+                                      physicsClientId=cid)
+    for _ in range(10):
+        joints = random_joints(model, rng)
+        for name, angle in zip(model.joint_names, joints):
+            p.resetJointState(body, index[name], float(angle), physicsClientId=cid)
+        for i, (limb, frame) in enumerate(zip(model.limbs, model.foot_frames)):
+            theirs = p.getLinkState(body, links[frame], computeForwardKinematics=True, physicsClientId=cid)[0]
+            np.testing.assert_allclose(model.palm_centres_base(limb, joints[3 * i:3 * i + 3]), theirs, atol=1e-6)
+
+
 def test_closed_form_fk_agrees_with_pinocchio(model):
     rng = np.random.default_rng(RNG_SEED)
     joints = random_joints(model, rng, 50)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from controller.planning.foothold import resting_height_m
+from controller.planning.foothold import resting_height_m, rest_field_m
 from controller.terrain import HeightMap
 
 R = 0.008
@@ -46,3 +46,23 @@ def test_a_bump_under_the_palms_edge_lifts_the_foot():
 def test_a_point_foot_is_the_terrain_height():
     hm = plane_map(30.0)
     assert resting_height_m(hm, 0.01, 0.0, 0.0) == pytest.approx(float(hm.height(0.01, 0.0)))
+
+
+@pytest.mark.parametrize("slope_deg", [0.0, 25.0, 40.0])
+def test_the_rest_field_a_swing_must_clear_is_the_sphere_resting_on_a_plane(slope_deg):
+    """The grid of rest heights LRST keeps the palm above: on a plane, the closed form at every node."""
+    hm = plane_map(slope_deg)
+    field = rest_field_m(hm, -0.02, -0.01, 0.0025, 9, 5, R)
+    X, Y = np.meshgrid(-0.02 + 0.0025 * np.arange(9), -0.01 + 0.0025 * np.arange(5), indexing="ij")
+    expected = hm.height(X, Y) + R * (1.0 / math.cos(math.radians(slope_deg)) - 1.0)
+    np.testing.assert_allclose(field, expected, rtol=0, atol=1e-4)
+
+
+def test_the_rest_field_agrees_with_the_rest_height_of_each_point_on_rough_ground():
+    rng = np.random.default_rng(3)
+    hm = HeightMap.centred(rng.normal(0.0, 0.004, (81, 81)), 0.005)  # slopes of ~1:1 between grid points
+    field = rest_field_m(hm, -0.03, -0.02, 0.0025, 17, 9, R)
+    X, Y = np.meshgrid(-0.03 + 0.0025 * np.arange(17), -0.02 + 0.0025 * np.arange(9), indexing="ij")
+    each = np.array([resting_height_m(hm, x, y, R) for x, y in zip(X.ravel(), Y.ravel())]).reshape(X.shape)
+    np.testing.assert_allclose(field, each, rtol=0, atol=5e-4)
+    assert np.all(field >= hm.height(X, Y) - 1e-12)  # never below the ground under the foot

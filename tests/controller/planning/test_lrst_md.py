@@ -1,11 +1,13 @@
 """Inertia terms, LRST and momentum distribution, checked against the model (Pinocchio) independently."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from controller.planning.baseline import baseline_swing
 from controller.planning.limbs import RobotTerms
-from controller.planning.lrst import LrstWeights, SwingProblem, optimize_swing, swing_rates
+from controller.planning.lrst import GroundProfile, LrstWeights, SwingProblem, optimize_swing, swing_rates
 from controller.planning.momentum import AlphaRule, distribute
 from controller.planning.bezier import SwingCurve
 
@@ -142,24 +144,87 @@ def test_automatic_alpha_falls_to_zero_as_a_leg_stretches(model):
     assert AlphaRule("fixed", 0.3, 1.2e-3, 2.5e-3)(np.array([0.0, 1.0])).tolist() == [0.3, 0.3]
 
 
+def _ridge_ground(pb, ridge_m=0.05, clearance_m=0.005):
+    """A palm-rest field with a ridge across the stride's middle (a smooth bump ``ridge_m`` high)."""
+    lo = np.minimum(pb.start[:2], pb.end[:2]) - 0.02
+    n = 60
+    step = (np.maximum(pb.start[:2], pb.end[:2]) + 0.02 - lo).max() / (n - 1)
+    X, Y = np.meshgrid(lo[0] + step * np.arange(n), lo[1] + step * np.arange(n), indexing="ij")
+    mid = 0.5 * (pb.start + pb.end)
+    rest = pb.start[2] + ridge_m * np.exp(-((X - mid[0]) / 0.012) ** 2)
+    return GroundProfile(float(lo[0]), float(lo[1]), float(step), rest, clearance_m,
+                         np.array([pb.start[:2], pb.end[:2]]), 0.004)
+
+
 def test_lrst_analytic_gradients_equal_central_differences(terms, stance):
     """The forward-mode derivatives of every sampled figure agree with differences of the values."""
     feet, _ = stance
     for i in (0, 2):
         pb = _problem(terms, feet, i)
+        # a leaning tibia at both ends: the palm centre beside and above the foot point
+        pb.ground = dataclasses.replace(_ridge_ground(pb), palm_radius_m=0.008, sunk_m=(0.0005, 0.001),
+                                        palm_offsets_m=np.array([[0.002, 0.001, 0.0075], [-0.002, 0.0015, 0.007]]))
         x = pb.default_guess() + np.random.default_rng(i).normal(0, 0.005, 6)
-        f_lin, f_ang, h, slack, *grads = pb.evaluate(x)
+        f_lin, f_ang, h, slack, clear, *grads = pb.evaluate(x)
         v = pb.values(x[None])
-        for got, name in zip((f_lin, f_ang, h, slack), ("f_lin", "f_ang", "h", "slack")):
+        for got, name in zip((f_lin, f_ang, h, slack, clear), ("f_lin", "f_ang", "h", "slack", "clear")):
             np.testing.assert_allclose(got, v[name][0], rtol=0, atol=1e-12)
         eps = 1e-6
+        # the rest field is bilinear: its slope jumps at cell edges, where differences straddle the kink
+        path = pb.path_world(x[None])[0]
+        u = pb._height(path[None])[1][0][1:-1, None]
+        e = pb.ground.palm_offsets_m
+        p = path[1:-1, :2] + (1 - u) * e[0, :2] + u * e[1, :2]  # where the field is read
+        cell = (p - [pb.ground.x0_m, pb.ground.y0_m]) / pb.ground.step_m
+        smooth = np.all(np.abs(cell - np.round(cell)) > 5 * eps / pb.ground.step_m, axis=1)
         for j in range(6):
             e = np.zeros(6)
             e[j] = eps
             plus, minus = pb.evaluate(x + e, jacobian=False), pb.evaluate(x - e, jacobian=False)
-            for g, a, b in zip(grads, plus, minus):
+            for k, (g, a, b) in enumerate(zip(grads, plus, minus)):
                 fd = (a - b) / (2 * eps)
-                np.testing.assert_allclose(g[j], fd, rtol=0, atol=1e-5 * np.abs(fd).max() + 1e-12)
+                keep = smooth if k == 4 else slice(None)
+                np.testing.assert_allclose(g[j][..., keep], fd[..., keep], rtol=0, atol=1e-5 * np.abs(fd).max() + 1e-12)
+
+
+def test_lrst_with_the_ground_lifts_the_palm_over_a_ridge_the_papers_lrst_cuts_through(model, terms, stance):
+    """A 50 mm ridge across an 80 mm stride (higher than the 40 mm step): the paper's LRST (height over
+    the chord only) drives the palm through it; with the ground profile every point of the swing, checked
+    on a fine time grid against the rest field, clears it, and lift-off and touchdown come steeply."""
+    feet, _ = stance
+    i = model.limb_index("lh")
+    plain = _problem(terms, feet, i)
+    ground = _ridge_ground(plain)
+    aware = _problem(terms, feet, i)
+    aware.ground = ground
+    t = np.linspace(0.0, 1.75, 2000)
+    u = np.linspace(0.0, 1.0, 2000)  # only the (zero) sunk terms use u
+    for pb, clears in ((plain, False), (aware, True)):
+        res = optimize_swing(pb)
+        path = SwingCurve(res.points_m, 1.75).position(t)
+        need = ground.need(path[:, :2], u)[0]
+        rest = need - ground.clearance_m * np.minimum(1.0, np.min(np.linalg.norm(
+            path[:, None, :2] - ground.ends_xy_m[None], axis=2), axis=1) / ground.ramp_m)
+        if clears:
+            assert res.min_clearance_m > -1e-4
+            assert (path[:, 2] - need).min() > -5e-4  # between the optimizer's samples too
+            assert (path[:, 2] - rest).max() > 0.004
+        else:
+            assert (path[:, 2] - rest).min() < -0.005  # through the ridge
+
+
+def test_a_swing_that_cannot_clear_the_ground_comes_as_close_as_it_can(model, terms, stance):
+    """A wall of 0.3 m is out of reach: no PlanningError for the ground (joint limits still hold), and
+    the result says by how much it fails."""
+    feet, _ = stance
+    i = model.limb_index("lh")
+    pb = _problem(terms, feet, i)
+    pb.ground = _ridge_ground(pb, ridge_m=0.3)
+    res = optimize_swing(pb)
+    assert res.min_clearance_m < -0.1
+    path = SwingCurve(res.points_m, 1.75).position(np.linspace(0, 1.75, 400))
+    _, ok = model.limb_ik_batch("lh", path, MARGIN)
+    assert ok.all()
 
 
 def _rates_reference(pl, theta, dt):
