@@ -34,7 +34,7 @@ from scipy.optimize import minimize
 from controller.errors import PlanningError
 from controller.planning.bezier import basis, control_points
 from controller.planning.limbs import LimbChain
-from controller.planning.lrst_kernel import swing_figures
+from controller.planning.lrst_kernel import ground_need, swing_figures
 
 _PEAK_GAIN = 1.0 / (basis(np.array([0.5]))[0, 3] + basis(np.array([0.5]))[0, 4])  # P3=P4 raise -> peak
 
@@ -95,36 +95,12 @@ class GroundProfile:
     def need(self, xy_m: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Least foot height at (N, 2) world points at stride fractions u (N,); its gradient in x, y
         (N, 2) and its derivative in u (N,). Bilinear in the grid; clamped to the grid's edge."""
-        nx, ny = self.rest_m.shape
-        if self.palm_offsets_m is None:
-            at, lean, dat_du, dlean_du = xy_m, 0.0, 0.0, 0.0
-        else:
-            e0, e1 = self.palm_offsets_m
-            e = (1.0 - u)[:, None] * e0 + u[:, None] * e1
-            at = xy_m + e[:, :2]
-            lean = self.palm_radius_m - e[:, 2]  # 0 for a vertical tibia
-            dat_du, dlean_du = (e1 - e0)[:2], -(e1 - e0)[2]
-        fx = np.clip((at[:, 0] - self.x0_m) / self.step_m, 0.0, nx - 1.000001)
-        fy = np.clip((at[:, 1] - self.y0_m) / self.step_m, 0.0, ny - 1.000001)
-        ix, iy = fx.astype(int), fy.astype(int)
-        tx, ty = fx - ix, fy - iy
-        z = self.rest_m
-        z00, z10, z01, z11 = z[ix, iy], z[ix + 1, iy], z[ix, iy + 1], z[ix + 1, iy + 1]
-        rest = (z00 * (1 - tx) + z10 * tx) * (1 - ty) + (z01 * (1 - tx) + z11 * tx) * ty
-        grad = np.stack([((z10 - z00) * (1 - ty) + (z11 - z01) * ty) / self.step_m,
-                         ((z01 - z00) * (1 - tx) + (z11 - z10) * tx) / self.step_m], axis=1)
-        rel = xy_m[:, None, :] - self.ends_xy_m[None]  # (N, 2 ends, 2)
-        dist = np.sqrt((rel * rel).sum(axis=2))
-        near = np.argmin(dist, axis=1)
-        d = dist[np.arange(len(xy_m)), near]
-        ramping = d < self.ramp_m
-        margin = self.clearance_m * np.where(ramping, d / self.ramp_m, 1.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            direction = np.where((d > 1e-12)[:, None], rel[np.arange(len(xy_m)), near] / d[:, None], 0.0)
-        s0, s1 = self.sunk_m
-        du = (s0 - s1) + dlean_du + grad @ np.broadcast_to(dat_du, (2,))
-        grad = grad + np.where(ramping[:, None], self.clearance_m / self.ramp_m * direction, 0.0)
-        return rest + lean + margin - ((1.0 - u) * s0 + u * s1), grad, du
+        offsets = (np.tile([0.0, 0.0, self.palm_radius_m], (2, 1)) if self.palm_offsets_m is None
+                   else np.asarray(self.palm_offsets_m, float))
+        return ground_need(np.ascontiguousarray(xy_m, dtype=float), np.ascontiguousarray(u, dtype=float),
+                           self.x0_m, self.y0_m, self.step_m, np.ascontiguousarray(self.rest_m, dtype=float),
+                           self.clearance_m, np.ascontiguousarray(self.ends_xy_m, dtype=float), self.ramp_m,
+                           float(self.sunk_m[0]), float(self.sunk_m[1]), self.palm_radius_m, offsets)
 
 
 def chord_height(p_w: np.ndarray, start_m: np.ndarray, end_m: np.ndarray, s: np.ndarray
@@ -493,6 +469,17 @@ def _near_peaks(f: np.ndarray) -> np.ndarray:
     return np.unique(np.clip(near, 0, len(f) - 1))
 
 
+def _near_ground(c: np.ndarray) -> np.ndarray:
+    """Samples next to every local minimum of the clearance c (mm) that is within the band, and every
+    sample below the ground."""
+    inner = np.flatnonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:])) + 1
+    ends = [k for k in (0, len(c) - 1) if len(c) > 1 and c[k] <= c[k + (1 if k == 0 else -1)]]
+    minima = np.concatenate([inner, np.array(ends, int)])
+    minima = minima[c[minima] < _CLEAR_BAND_M * _CLEAR_SCALE]
+    near = (minima[:, None] + np.arange(-1, 2)).ravel()
+    return np.unique(np.clip(np.concatenate([near, np.flatnonzero(c < 0.0)]), 0, len(c) - 1))
+
+
 def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, max_iter: int = 40,
                    ftol: float = 1e-7) -> LrstResult:
     """Solve the LRST problem; raises PlanningError if no sampled swing stays inside the joint limits.
@@ -529,7 +516,7 @@ def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, 
         # constraints kept: the rates around every local peak at the current point, the samples near
         # (or below) the ground, plus the earlier ones
         v = problem._parts(z[:6])[0]
-        near_ground = np.flatnonzero(v[c0:] < _CLEAR_BAND_M * _CLEAR_SCALE)
+        near_ground = _near_ground(v[c0:])
         rows = np.union1d(rows, np.concatenate([_near_peaks(v[:n1]), n1 + _near_peaks(v[n1:2 * n1]),
                                                 c0 + near_ground]))
         idx = np.concatenate([rows[rows < c0], 2 * n1 + np.arange(8), rows[rows >= c0]])

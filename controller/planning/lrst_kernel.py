@@ -216,6 +216,50 @@ def swing_figures(p, tx_h, ty_h, tz, geom, KX, KZ, x0, z0, ycom, mass, Krot, dt,
     return f_lin, f_ang, slack, Tf_lin, Tf_ang, Ts
 
 
+@njit(cache=True, error_model="numpy")
+def ground_need(xy, u, x0, y0, step, rest, clearance, ends, ramp, sunk0, sunk1, palm_r, offsets):  # pragma: no cover
+    """:meth:`controller.planning.lrst.GroundProfile.need` as one loop: least foot height at (N, 2)
+    points at stride fractions u (N,), its gradient in x, y (N, 2) and its derivative in u (N,).
+    ``offsets`` (2, 3): the palm centre from the foot point at the start and end postures."""
+    n = xy.shape[0]
+    nx, ny = rest.shape
+    need = np.empty(n)
+    grad = np.empty((n, 2))
+    du = np.empty(n)
+    de0, de1, de2 = offsets[1, 0] - offsets[0, 0], offsets[1, 1] - offsets[0, 1], offsets[1, 2] - offsets[0, 2]
+    for k in range(n):
+        w = u[k]
+        ax = xy[k, 0] + (1.0 - w) * offsets[0, 0] + w * offsets[1, 0]
+        ay = xy[k, 1] + (1.0 - w) * offsets[0, 1] + w * offsets[1, 1]
+        ez = (1.0 - w) * offsets[0, 2] + w * offsets[1, 2]
+        fx = min(max((ax - x0) / step, 0.0), nx - 1.000001)
+        fy = min(max((ay - y0) / step, 0.0), ny - 1.000001)
+        ix, iy = int(fx), int(fy)
+        tx, ty = fx - ix, fy - iy
+        z00, z10, z01, z11 = rest[ix, iy], rest[ix + 1, iy], rest[ix, iy + 1], rest[ix + 1, iy + 1]
+        r = (z00 * (1 - tx) + z10 * tx) * (1 - ty) + (z01 * (1 - tx) + z11 * tx) * ty
+        gx = ((z10 - z00) * (1 - ty) + (z11 - z01) * ty) / step
+        gy = ((z01 - z00) * (1 - tx) + (z11 - z10) * tx) / step
+        # clearance ramps in with the horizontal distance from the nearer end foot
+        d0x, d0y = xy[k, 0] - ends[0, 0], xy[k, 1] - ends[0, 1]
+        d1x, d1y = xy[k, 0] - ends[1, 0], xy[k, 1] - ends[1, 1]
+        da, db = math.sqrt(d0x * d0x + d0y * d0y), math.sqrt(d1x * d1x + d1y * d1y)
+        if db < da:
+            d, ddx, ddy = db, d1x, d1y
+        else:
+            d, ddx, ddy = da, d0x, d0y
+        margin = clearance
+        mgx = mgy = 0.0
+        if d < ramp:
+            margin = clearance * d / ramp
+            if d > 1e-12:
+                mgx, mgy = clearance / ramp * ddx / d, clearance / ramp * ddy / d
+        need[k] = r + palm_r - ez + margin - ((1.0 - w) * sunk0 + w * sunk1)
+        grad[k, 0], grad[k, 1] = gx + mgx, gy + mgy
+        du[k] = (sunk0 - sunk1) - de2 + gx * de0 + gy * de1
+    return need, grad, du
+
+
 def warm_up() -> None:
     """Load (or compile) the kernel now, so a planner's first swing does not pay for it."""
     n = 8
@@ -224,3 +268,5 @@ def warm_up() -> None:
     swing_figures(p, t, t.copy(), t.copy(), np.array([0.05, 0.05, 0.0, 0.8, 0.02, 0.01, 0.0, 0.07, 0.1]),
                   np.ones((3, 4)), np.ones((3, 4)), np.zeros(3), np.zeros(3), np.zeros(3), np.ones(3),
                   np.ones((3, 15)), 0.02, np.zeros(6), True)
+    ground_need(np.zeros((3, 2)), np.linspace(0.0, 1.0, 3), 0.0, 0.0, 0.01, np.zeros((3, 3)), 0.005,
+                np.zeros((2, 2)), 0.004, 0.0, 0.0, 0.008, np.tile([0.0, 0.0, 0.008], (2, 1)))
