@@ -2,8 +2,11 @@
 
 What it measures is the loop, not the physics: compute is the controller's own update (gait, plan
 sampling, Ruckig, monitor, guards), lateness is how late each cycle woke after its deadline, and the
-backend's read and write (here: stepping pybullet) are reported separately. The robot walks RAMP steps
-meanwhile, so the planner thread is busy as it would be on the robot.
+backend's read and write are reported separately. The simulated world runs in its own process (as the
+hardware moves while the controller sleeps): write sends the command, read waits for the stepped
+state if the physics has not finished. ``--sim-in-process`` steps it in the loop's thread instead
+(write is then the physics). The robot walks RAMP steps meanwhile, so the planner is busy as it would
+be on the robot.
 """
 
 from __future__ import annotations
@@ -28,6 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--spin-us", type=float, default=200.0,
                    help="the loop sleeps until this long before each deadline, then spins (default 200 us; "
                         "a value >= the period never sleeps, as a loop on a dedicated core would)")
+    p.add_argument("--sim-in-process", action="store_true",
+                   help="step the simulated world in the loop's own thread (as before the world had its own "
+                        "process; for comparison): the physics then counts in the loop's write")
+    p.add_argument("--truth-every", type=int, default=None,
+                   help="record ground truth every this many periods (default 1 with the world in its own "
+                        "process, 10 in-process)")
     p.add_argument("--rt", action="store_true",
                    help="ask the OS for real-time treatment (SCHED_FIFO, mlockall), as on the robot; "
                         "refusals are warnings")
@@ -39,11 +48,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from controller.cli.sim_cmd import simulate
+    from controller.errors import ConfigError
 
     cfg = config_of(args)
     if not 1.0 <= args.seconds <= 3600.0:
-        from controller.errors import ConfigError
         raise ConfigError(f"--seconds: expected a number in [1, 3600], got {args.seconds}")
+    if args.truth_every is not None and not 1 <= args.truth_every <= 10000:
+        raise ConfigError(f"--truth-every: expected a whole number in [1, 10000], got {args.truth_every}")
     old = sys.getswitchinterval()
     sys.setswitchinterval(args.switch_interval)
     try:
@@ -51,9 +62,12 @@ def run(args: argparse.Namespace) -> int:
         sim_args.planner, sim_args.terrain_seed, sim_args.sigma, sim_args.hurst = "ramp", None, None, None
         sim_args.cycles = max(1, math.ceil(args.seconds / 14.0))
         sim_args.realtime, sim_args.quiet = True, True
-        # ground truth is evaluation only: the loop's figures don't need it every period
-        summary = simulate(cfg, sim_args, max_s=args.seconds, truth_every=10, spin_s=args.spin_us * 1e-6,
-                           realtime_os=args.rt)
+        # with the world in its own process, truth is recorded there after each answer, at no cost to
+        # the loop; in-process it is the loop's write, so every 10th period (evaluation only)
+        in_process = args.sim_in_process
+        truth_every = args.truth_every or (10 if in_process else 1)
+        summary = simulate(cfg, sim_args, max_s=args.seconds, truth_every=truth_every, spin_s=args.spin_us * 1e-6,
+                           realtime_os=args.rt, sim_process=not in_process)
     finally:
         sys.setswitchinterval(old)
     loop = summary["loop"]
@@ -63,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         "compute_max_s": loop["compute_max_s"], "lateness_p99_s": loop["lateness_p99_s"],
         "overruns": loop["overruns"], "overrun_fraction": loop["overruns"] / max(loop["cycles"], 1),
         "read_p50_s": loop["read_p50_s"], "write_p50_s": loop["write_p50_s"],
+        "sim_process": summary["sim_process"], "truth_every": truth_every,
         "steps_completed": summary["steps_completed"], "telemetry": summary.get("telemetry"),
         "rerun": args.rerun, "spin_us": args.spin_us, "rt": args.rt, "warnings": summary.get("warnings", []),
     }
@@ -74,7 +89,9 @@ def run(args: argparse.Namespace) -> int:
             f"  compute (controller.update)   p50 {r['compute_p50_s'] * 1e6:7.1f} us   p99 {r['compute_p99_s'] * 1e6:7.1f} us"
             f"   max {r['compute_max_s'] * 1e3:6.2f} ms",
             f"  wake-up lateness              p99 {r['lateness_p99_s'] * 1e6:7.1f} us",
-            f"  backend read / write (sim)    p50 {r['read_p50_s'] * 1e6:7.1f} us / {r['write_p50_s'] * 1e6:7.1f} us",
+            f"  backend read / write (sim)    p50 {r['read_p50_s'] * 1e6:7.1f} us / {r['write_p50_s'] * 1e6:7.1f} us"
+            + ("   (world in its own process: read waits for its step)" if r["sim_process"]
+               else "   (world in the loop's thread: write steps it)"),
             f"  overruns                      {r['overruns']} ({100 * r['overrun_fraction']:.3f} % of cycles)"])
 
     emit(result, args.json, human)
