@@ -36,8 +36,9 @@ import gc
 import multiprocessing as mp
 import os
 import pickle
-import select
 import signal
+import socket
+import struct
 import threading
 import time
 import traceback
@@ -87,36 +88,37 @@ class SimSpec:
 
 
 # ---------------------------------------------------------------------------------------------- wire
-# parent -> child: b"C" + command vector | b"P" + pickle((op, arg))
-# child -> parent: b"S" + state vector [+ truth vector] | b"P" + pickle(reply) | b"E" + utf-8 message
+# One AF_UNIX SOCK_SEQPACKET socket pair: every send is one message, every receive one C call into a
+# preallocated buffer (a multiprocessing Pipe costs several Python-level reads and a copy per message,
+# ~50 us each way on a busy machine with cold caches). Small messages carry an 8-byte header:
+#   parent -> child  b"C" grippers(4) has_qd torque_on pad + q (12 float64) [+ qd (12 float64)]
+#                    b"P" + pickle((op, arg))                    open / truth / close
+#   child -> parent  b"S" grippers(4) has_truth pad pad + state (43 float64) [+ truth sample]
+#                    b"P" + pickle(reply) | b"L" + size, then the pickle in chunks | b"E" + message
+_DATAGRAM = 32768  # the largest message; a bigger pickle goes in chunks of this size
 _GRIPPER_STATES = list(GripperState)
 _GRIPPER_COMMANDS = list(GripperCommand)
-_STATE_LEN = 1 + 3 * N_JOINTS + 6 + N_LIMBS  # t, q, qd, tau, acc, gyro, gripper codes
-_CMD_LEN = 2 * N_JOINTS + 2 + N_LIMBS  # q, qd, has qd, torque on, gripper codes
+_STATE_CODE = {g: i for i, g in enumerate(_GRIPPER_STATES)}
+_COMMAND_CODE = {g: i for i, g in enumerate(_GRIPPER_COMMANDS)}
+_STATE_LEN = 1 + 3 * N_JOINTS + 6  # t, q, qd, tau, acc, gyro
 _TRUTH_SIZES = {k: int(np.prod(s)) for k, s in _COLUMNS.items()}
 _TRUTH_LEN = sum(_TRUTH_SIZES.values())
 _FLOAT_FIELDS = ("t_s", "gia_margin_m_s2", "max_hold_force_n", "distance_walked_m", "path_length_m")
 
 
 def encode_command(command: Command) -> bytes:
-    v = np.empty(_CMD_LEN)
-    v[:N_JOINTS] = np.asarray(command.joint_pos_rad, dtype=float)
-    if command.joint_vel_rad_s is None:
-        v[N_JOINTS:2 * N_JOINTS] = 0.0
-        v[2 * N_JOINTS] = 0.0
-    else:
-        v[N_JOINTS:2 * N_JOINTS] = np.asarray(command.joint_vel_rad_s, dtype=float)
-        v[2 * N_JOINTS] = 1.0
-    v[2 * N_JOINTS + 1] = 1.0 if command.torque_on else 0.0
-    v[2 * N_JOINTS + 2:] = [_GRIPPER_COMMANDS.index(g) for g in command.grippers]
-    return b"C" + v.tobytes()
+    """A validated command as one message (positions and velocities as float64, exactly)."""
+    q = np.asarray(command.joint_pos_rad, dtype=float).tobytes()
+    qd = command.joint_vel_rad_s
+    head = bytes([67, *[_COMMAND_CODE[g] for g in command.grippers], qd is not None,
+                  bool(command.torque_on), 0])
+    return head + q if qd is None else head + q + np.asarray(qd, dtype=float).tobytes()
 
 
-def decode_command(msg: bytes) -> Command:
-    v = np.frombuffer(msg, dtype=float, offset=1).copy()
-    qd = v[N_JOINTS:2 * N_JOINTS] if v[2 * N_JOINTS] else None
-    return Command(joint_pos_rad=v[:N_JOINTS], joint_vel_rad_s=qd, torque_on=bool(v[2 * N_JOINTS + 1]),
-                   grippers=tuple(_GRIPPER_COMMANDS[int(c)] for c in v[2 * N_JOINTS + 2:]))
+def decode_command(msg: bytes | bytearray | memoryview) -> Command:
+    v = np.frombuffer(msg, dtype=float, offset=8).copy()
+    return Command(joint_pos_rad=v[:N_JOINTS], joint_vel_rad_s=v[N_JOINTS:] if msg[5] else None,
+                   torque_on=bool(msg[6]), grippers=tuple(_GRIPPER_COMMANDS[c] for c in msg[1:5]))
 
 
 def _plain_state(state: RobotState) -> bool:
@@ -125,30 +127,35 @@ def _plain_state(state: RobotState) -> bool:
 
 
 def encode_state(state: RobotState, truth: TruthSample | None) -> bytes:
-    v = np.empty(_STATE_LEN + (_TRUTH_LEN if truth is not None else 0))
-    v[0] = state.t_s
-    v[1:1 + N_JOINTS] = state.joint_pos_rad
-    v[1 + N_JOINTS:1 + 2 * N_JOINTS] = state.joint_vel_rad_s
-    v[1 + 2 * N_JOINTS:1 + 3 * N_JOINTS] = state.joint_effort_nm
-    i = 1 + 3 * N_JOINTS
-    v[i:i + 3] = state.imu.linear_acc_m_s2
-    v[i + 3:i + 6] = state.imu.angular_vel_rad_s
-    v[i + 6:_STATE_LEN] = [_GRIPPER_STATES.index(g) for g in state.grippers]
+    head = bytes([83, *[_STATE_CODE[g] for g in state.grippers], truth is not None, 0, 0])
+    parts = [np.array([state.t_s]), state.joint_pos_rad, state.joint_vel_rad_s, state.joint_effort_nm,
+             state.imu.linear_acc_m_s2, state.imu.angular_vel_rad_s]
     if truth is not None:
-        v[_STATE_LEN:] = encode_truth(truth)
-    return b"S" + v.tobytes()
+        parts.append(encode_truth(truth))
+    return head + np.concatenate(parts, dtype=float).tobytes()
+
+
+class StateDecoder:
+    """Decodes state messages with as few Python operations as possible (it runs in the loop's thread)."""
+
+    def __init__(self) -> None:
+        self._grippers: dict[bytes, tuple[GripperState, ...]] = {}
+
+    def __call__(self, buf: bytes | bytearray, n: int) -> tuple[RobotState, np.ndarray | None]:
+        """The state in ``buf[:n]``, and the truth vector that came with it (or None)."""
+        v = np.frombuffer(buf, dtype=float, count=(n - 8) // 8, offset=8).copy()  # the fields are views
+        key = bytes(buf[1:5])
+        grippers = self._grippers.get(key)
+        if grippers is None:
+            grippers = self._grippers[key] = tuple(_GRIPPER_STATES[c] for c in key)
+        i = 1 + 3 * N_JOINTS
+        state = RobotState(v[0].item(), v[1:1 + N_JOINTS], v[1 + N_JOINTS:1 + 2 * N_JOINTS],
+                           v[1 + 2 * N_JOINTS:i], ImuSample(v[i:i + 3], v[i + 3:i + 6]), grippers)
+        return state, (v[_STATE_LEN:] if buf[5] else None)
 
 
 def decode_state(msg: bytes) -> tuple[RobotState, np.ndarray | None]:
-    """The state, and the truth vector that came with it (or None)."""
-    v = np.frombuffer(msg, dtype=float, offset=1).copy()  # one writable buffer; the fields are views
-    i = 1 + 3 * N_JOINTS
-    state = RobotState(t_s=float(v[0]), joint_pos_rad=v[1:1 + N_JOINTS],
-                       joint_vel_rad_s=v[1 + N_JOINTS:1 + 2 * N_JOINTS],
-                       joint_effort_nm=v[1 + 2 * N_JOINTS:i],
-                       imu=ImuSample(linear_acc_m_s2=v[i:i + 3], angular_vel_rad_s=v[i + 3:i + 6]),
-                       grippers=tuple(_GRIPPER_STATES[int(c)] for c in v[i + 6:_STATE_LEN]))
-    return state, (v[_STATE_LEN:] if len(v) > _STATE_LEN else None)
+    return StateDecoder()(msg, len(msg))
 
 
 def encode_truth(s: TruthSample) -> np.ndarray:
@@ -171,8 +178,20 @@ def decode_truth(v: np.ndarray) -> TruthSample:
     return TruthSample(**fields)
 
 
-def _pickled(obj: Any) -> bytes:
-    return b"P" + pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+def send_object(sock: socket.socket, obj: Any) -> None:
+    """A pickled object as one message, or in chunks when it is bigger than one."""
+    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    if len(payload) < _DATAGRAM:
+        sock.send(b"P" + payload)
+        return
+    sock.send(b"L" + struct.pack("<Q", len(payload)))
+    view = memoryview(payload)
+    for i in range(0, len(payload), _DATAGRAM):
+        sock.send(view[i:i + _DATAGRAM])
+
+
+def _send_error(sock: socket.socket, text: str) -> None:
+    sock.send(b"E" + text.encode(errors="replace")[:_DATAGRAM - 1])
 
 
 # ---------------------------------------------------------------------------------------------- child
@@ -181,48 +200,58 @@ def _truth_report(truth: GroundTruth, with_arrays: bool) -> dict[str, Any]:
             "arrays": truth.arrays() if with_arrays else None}
 
 
-def _child_main(conn, spec: SimSpec) -> None:
+def _child_main(sock: socket.socket, spec: SimSpec) -> None:
     """The sim process: build the world, then serve commands until told to close or the parent goes."""
     # Ctrl-C reaches the whole process group: the parent turns it into a controlled stop, which needs
     # the world to keep answering, so the child leaves SIGINT to the parent
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # SCHED_BATCH: the same CPU share as any process, but waking up (a command arriving) never
+    # preempts the task running on that core, which is the control loop that just sent it
+    if hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+        except OSError:
+            pass
+    sock.settimeout(None)
     try:
         world, truth, backend = spec.build(truth_on_period=False)
     except Exception as exc:  # noqa: BLE001 - reported to the parent's constructor
-        conn.send_bytes(_pickled(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}")))
+        send_object(sock, ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"))
         return
     record = spec.record_truth
+    buf = bytearray(_DATAGRAM)
     try:
-        conn.send_bytes(_pickled(("ready", {"spawn": world.spawn, "mass_kg": world.mass_kg,
-                                            "latest": truth.latest, "every": truth.every})))
+        send_object(sock, ("ready", {"spawn": world.spawn, "mass_kg": world.mass_kg, "latest": truth.latest,
+                                     "every": truth.every}))
         gc.freeze()  # the world's start-up objects: later collections don't walk them
         sent = truth.latest
         failed = ""  # an error after an answer was sent: it answers the next message instead
         while True:
-            try:
-                msg = conn.recv_bytes()
-            except (EOFError, OSError):
+            n = sock.recv_into(buf)
+            if n == 0:
                 return  # the parent is gone
-            tag = msg[:1]
-            request = pickle.loads(msg[1:]) if tag == b"P" else None
+            tag = buf[0]
+            request = pickle.loads(buf[1:n]) if tag == 80 else None  # b"P"
             if request is not None and request[0] == "close":
                 try:
-                    conn.send_bytes(_pickled(("final", _truth_report(truth, True))))
+                    send_object(sock, ("final", _truth_report(truth, True)))
                 except Exception as exc:  # noqa: BLE001
-                    conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
+                    _send_error(sock, f"{type(exc).__name__}: {exc}")
                 return
             if failed:
-                conn.send_bytes(b"E" + failed.encode())
+                _send_error(sock, failed)
                 failed = ""
                 continue
             try:
-                if tag == b"C":
-                    backend.write(decode_command(msg))
+                if tag == 67:  # b"C"
+                    backend.write(decode_command(buf[:n]))
                     state = backend.read()
                     fresh = truth.latest if truth.latest is not sent else None
                     sent = truth.latest
-                    conn.send_bytes(encode_state(state, fresh) if _plain_state(state) else
-                                    _pickled(("state", state, fresh)))
+                    if _plain_state(state):
+                        sock.send(encode_state(state, fresh))
+                    else:
+                        send_object(sock, ("state", state, fresh))
                     if record:
                         try:
                             truth.record()  # after the answer: off the controller's critical path
@@ -230,18 +259,18 @@ def _child_main(conn, spec: SimSpec) -> None:
                             failed = f"ground truth failed: {type(exc).__name__}: {exc}"
                 elif request is not None and request[0] == "open":
                     state = backend.open(request[1])
-                    conn.send_bytes(_pickled(("state", state, truth.latest)))
+                    send_object(sock, ("state", state, truth.latest))
                     sent = truth.latest
                 elif request is not None and request[0] == "truth":
-                    conn.send_bytes(_pickled(("truth", _truth_report(truth, bool(request[1])))))
+                    send_object(sock, ("truth", _truth_report(truth, bool(request[1]))))
                 else:
-                    conn.send_bytes(b"E" + f"unknown request {msg[:40]!r}".encode())
+                    _send_error(sock, f"unknown request {bytes(buf[:min(n, 40)])!r}")
             except (BrokenPipeError, ConnectionResetError):
                 return
             except Exception as exc:  # noqa: BLE001 - the parent raises it as a BackendError
-                conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
-    except (BrokenPipeError, ConnectionResetError):
-        return
+                _send_error(sock, f"{type(exc).__name__}: {exc}")
+    except (BrokenPipeError, ConnectionResetError, OSError):
+        return  # the parent is gone
     finally:
         backend.close()
 
@@ -313,17 +342,18 @@ class SimProcessBackend:
                  start_method: str = "spawn") -> None:
         """Start the child and wait until its world is built (``spawn`` is known then)."""
         self.reply_timeout_s = float(reply_timeout_s)
-        self._ctx = mp.get_context(start_method)
-        self._lock = threading.Lock()  # the pipe is one conversation: truth requests from other threads wait
+        self._lock = threading.Lock()  # one conversation: a truth request from another thread waits its turn
         self._pending = False  # a command is out and its state not yet received
         self._state: RobotState | None = None
         self._period_s = 0.0
         self._open = False
         self._closed = False
         self._dead = ""  # why the child cannot be used any more
-        self._conn, child_conn = self._ctx.Pipe(duplex=True)
-        self._proc = self._ctx.Process(target=_child_main, args=(child_conn, spec), name="astroclimb-sim",
-                                       daemon=True)
+        self._buf = bytearray(2 * _DATAGRAM)
+        self._decode = StateDecoder()
+        self._sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        ctx = mp.get_context(start_method)
+        self._proc = ctx.Process(target=_child_main, args=(child_sock, spec), name="astroclimb-sim", daemon=True)
         saved = {k: os.environ.get(k) for k in _THREAD_VARS}
         os.environ.update({k: "1" for k in _THREAD_VARS})  # its small matrices gain nothing from more
         try:
@@ -334,16 +364,16 @@ class SimProcessBackend:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
-            child_conn.close()  # the child's end lives in the child only: its exit reads as EOF here
-        self._poller = select.poll()
-        self._poller.register(self._conn.fileno(), select.POLLIN)
+            child_sock.close()  # the child's end lives in the child only: its exit reads as EOF here
         try:
-            kind, info = self._receive_pickle(start_timeout_s, "start")
+            kind, info = self._receive_object(start_timeout_s, "start")
             if kind != "ready":
-                raise BackendError(f"sim process could not start: {info}")
+                self._dead = f"sim process could not start: {info}"
+                raise BackendError(self._dead)
         except BaseException:
             self.close()
             raise
+        self._sock.settimeout(self.reply_timeout_s)
         self._spawn: Spawn = info["spawn"]
         self.mass_kg: float = info["mass_kg"]
         self.truth = ProcessTruth(self, info["latest"], info["every"])
@@ -366,8 +396,8 @@ class SimProcessBackend:
         """Fix the control period (in the child's SimBackend, which checks it) and return the first reading."""
         self._require_usable()
         with self._lock:
-            self._send(_pickled(("open", control_period_s)))
-            kind, state, latest = self._receive_pickle(self.reply_timeout_s, "open")
+            self._send(b"P" + pickle.dumps(("open", control_period_s)))
+            _, state, latest = self._receive_object(self.reply_timeout_s, "open")
         self.truth._set(latest)
         self._state = state
         self._period_s = float(control_period_s)
@@ -376,15 +406,17 @@ class SimProcessBackend:
 
     def read(self) -> RobotState:
         """The robot after the last command's control period (waits for the child if it is still stepping)."""
-        self._require_open()
         if self._pending:
             with self._lock:
                 self._collect()
+        elif not self._open or self._dead:
+            self._require_open()
         return self._state  # type: ignore[return-value]
 
     def write(self, command: Command) -> None:
         """Validate ``command`` here (a bad one raises CommandError, nothing is sent), then send it."""
-        self._require_open()
+        if not self._open or self._dead:
+            self._require_open()
         validate_command(command)
         with self._lock:
             if self._pending:  # two writes without a read between: keep the periods in order
@@ -397,31 +429,26 @@ class SimProcessBackend:
         if self._closed:
             return
         self._closed = True
-        proc = getattr(self, "_proc", None)
         try:
-            if proc is not None and proc.is_alive() and not self._dead and hasattr(self, "truth"):
+            if not self._dead and hasattr(self, "truth"):
                 with self._lock:
                     try:
                         if self._pending:
                             self._collect()
+                        self._send(b"P" + pickle.dumps(("close", None)))
+                        _, report = self._receive_object(self.reply_timeout_s, "close")
+                        self.truth._final = report
+                        self.truth._set(report["latest"])
                     except BackendError:
                         pass
-                    if not self._dead:
-                        try:
-                            self._send(_pickled(("close", None)))
-                            kind, report = self._receive_pickle(self.reply_timeout_s, "close")
-                            self.truth._final = report
-                            self.truth._set(report["latest"])
-                        except BackendError:
-                            pass
         finally:
             self._reap()
 
     # ------------------------------------------------------------------ internals
     def _reap(self) -> None:
-        conn = getattr(self, "_conn", None)
-        if conn is not None:
-            conn.close()  # a child still serving reads EOF and exits
+        sock = getattr(self, "_sock", None)
+        if sock is not None:
+            sock.close()  # a child still serving reads EOF and exits
         proc = getattr(self, "_proc", None)
         if proc is not None and proc.pid is not None:
             proc.join(timeout=0.2 if self._dead else 5.0)  # a hung child gets no grace
@@ -445,55 +472,76 @@ class SimProcessBackend:
         if not self._open:
             raise BackendError("sim backend: call open(control_period_s) first")
 
+    def _gone(self) -> BackendError:
+        self._proc.join(timeout=1.0)
+        self._dead = _exit_text(self._proc.exitcode)
+        return BackendError(self._dead)
+
     def _send(self, msg: bytes) -> None:
         try:
-            self._conn.send_bytes(msg)
-        except (BrokenPipeError, ConnectionResetError, OSError):
-            self._proc.join(timeout=1.0)
-            self._dead = _exit_text(self._proc.exitcode)
-            raise BackendError(self._dead) from None
+            self._sock.send(msg)
+        except OSError:  # broken pipe, reset; a timeout (a full buffer) means it stopped reading
+            raise self._gone() from None
 
-    def _receive(self, timeout_s: float, what: str) -> bytes:
-        """One message from the child; BackendError if it died, hung, or answered with an error."""
+    def _receive(self, what: str) -> int:
+        """One message from the child into ``self._buf``; its length. BackendError if the child died,
+        hung, or answered with an error."""
         if self._dead:
             raise BackendError(self._dead)
-        deadline = time.monotonic() + timeout_s
-        while not self._poller.poll(max(0, int((deadline - time.monotonic()) * 1000.0 + 0.999))):
-            if time.monotonic() >= deadline:
-                code = self._proc.exitcode
-                self._dead = (f"sim process did not answer in {timeout_s:g} s ({what})" if code is None
-                              else _exit_text(code))
-                raise BackendError(self._dead)
         try:
-            msg = self._conn.recv_bytes()
-        except (EOFError, OSError):
-            self._proc.join(timeout=1.0)
-            self._dead = _exit_text(self._proc.exitcode)
+            n = self._sock.recv_into(self._buf)
+        except TimeoutError:
+            if self._proc.exitcode is not None:
+                raise self._gone() from None
+            self._dead = f"sim process did not answer in {self._sock.gettimeout():g} s ({what})"
             raise BackendError(self._dead) from None
-        if msg[:1] == b"E":
-            raise BackendError(f"sim process: {msg[1:].decode(errors='replace')}")
-        return msg
+        except OSError:
+            raise self._gone() from None
+        if n == 0:
+            raise self._gone()
+        if self._buf[0] == 69:  # b"E"
+            raise BackendError(f"sim process: {self._buf[1:n].decode(errors='replace')}")
+        return n
 
-    def _receive_pickle(self, timeout_s: float, what: str) -> tuple:
-        msg = self._receive(timeout_s, what)
-        if msg[:1] != b"P":
-            raise BackendError(f"sim process: unexpected answer to {what} ({msg[:1]!r})")
-        reply = pickle.loads(msg[1:])
-        if reply[0] == "error":
-            self._dead = f"sim process could not start: {reply[1]}"
-            raise BackendError(self._dead)
-        return reply
+    def _receive_object(self, timeout_s: float, what: str) -> tuple:
+        """A pickled answer (in one message, or in chunks)."""
+        self._sock.settimeout(timeout_s)
+        try:
+            n = self._receive(what)
+            tag = self._buf[0]
+            if tag == 80:  # b"P"
+                return pickle.loads(self._buf[1:n])
+            if tag != 76:  # b"L"
+                raise BackendError(f"sim process: unexpected answer to {what} ({bytes(self._buf[:1])!r})")
+            size = struct.unpack_from("<Q", self._buf, 1)[0]
+            payload = bytearray(size)
+            view, got = memoryview(payload), 0
+            self._sock.settimeout(max(timeout_s, 30.0))
+            while got < size:
+                k = self._sock.recv_into(view[got:], min(_DATAGRAM, size - got))
+                if k == 0:
+                    raise self._gone()
+                got += k
+            return pickle.loads(payload)
+        except TimeoutError:
+            self._dead = f"sim process did not answer in {timeout_s:g} s ({what})"
+            raise BackendError(self._dead) from None
+        finally:
+            if self._sock.fileno() >= 0:
+                self._sock.settimeout(self.reply_timeout_s)
 
     def _collect(self) -> None:
         """Receive the state of the command that is out (the caller holds the lock)."""
         self._pending = False
-        msg = self._receive(self.reply_timeout_s, "state")
-        if msg[:1] == b"S":
-            self._state, truth_v = decode_state(msg)
+        n = self._receive("state")
+        if self._buf[0] == 83:  # b"S"
+            self._state, truth_v = self._decode(self._buf, n)
             if truth_v is not None:
                 self.truth._take(truth_v)
             return
-        _, state, latest = pickle.loads(msg[1:])
+        if self._buf[0] != 80:  # b"P": a state the vector does not carry (faults)
+            raise BackendError(f"sim process: unexpected answer to a command ({bytes(self._buf[:1])!r})")
+        _, state, latest = pickle.loads(self._buf[1:n])
         self._state = state
         if latest is not None:
             self.truth._set(latest)
@@ -503,8 +551,8 @@ class SimProcessBackend:
         with self._lock:
             if self._pending:
                 self._collect()
-            self._send(_pickled(("truth", with_arrays)))
-            _, report = self._receive_pickle(max(self.reply_timeout_s, 30.0), "truth")
+            self._send(b"P" + pickle.dumps(("truth", with_arrays)))
+            _, report = self._receive_object(max(self.reply_timeout_s, 30.0), "truth")
         return report
 
     def __enter__(self) -> "SimProcessBackend":
