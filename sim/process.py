@@ -200,18 +200,37 @@ def _truth_report(truth: GroundTruth, with_arrays: bool) -> dict[str, Any]:
             "arrays": truth.arrays() if with_arrays else None}
 
 
-def _child_main(sock: socket.socket, spec: SimSpec) -> None:
+def _set_scheduling(rt_priority: int | None) -> str:
+    """SCHED_FIFO at ``rt_priority`` if asked (and granted), else SCHED_BATCH; a warning for a refusal.
+
+    SCHED_BATCH keeps the ordinary CPU share, but a command arriving never makes the child preempt the
+    task running on that core, which is the control loop that just sent it. Under ``--rt`` the loop
+    runs SCHED_FIFO; the world then runs SCHED_FIFO too, below it, so other work on the machine cannot
+    delay the physics the loop waits for (on the robot the hardware moves whatever the OS does).
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return ""
+    note = ""
+    if rt_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            return ""
+        except OSError as exc:
+            note = (f"sim process: SCHED_FIFO priority {rt_priority} not granted ({exc.strerror or exc}); "
+                    "running SCHED_BATCH")
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except OSError:
+        pass
+    return note
+
+
+def _child_main(sock: socket.socket, spec: SimSpec, rt_priority: int | None = None) -> None:
     """The sim process: build the world, then serve commands until told to close or the parent goes."""
     # Ctrl-C reaches the whole process group: the parent turns it into a controlled stop, which needs
     # the world to keep answering, so the child leaves SIGINT to the parent
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # SCHED_BATCH: the same CPU share as any process, but waking up (a command arriving) never
-    # preempts the task running on that core, which is the control loop that just sent it
-    if hasattr(os, "sched_setscheduler"):
-        try:
-            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
-        except OSError:
-            pass
+    sched_note = _set_scheduling(rt_priority)
     sock.settimeout(None)
     try:
         world, truth, backend = spec.build(truth_on_period=False)
@@ -222,7 +241,7 @@ def _child_main(sock: socket.socket, spec: SimSpec) -> None:
     buf = bytearray(_DATAGRAM)
     try:
         send_object(sock, ("ready", {"spawn": world.spawn, "mass_kg": world.mass_kg, "latest": truth.latest,
-                                     "every": truth.every}))
+                                     "every": truth.every, "warnings": [sched_note] if sched_note else []}))
         gc.freeze()  # the world's start-up objects: later collections don't walk them
         sent = truth.latest
         failed = ""  # an error after an answer was sent: it answers the next message instead
@@ -339,8 +358,12 @@ class SimProcessBackend:
     lockstep: bool = True
 
     def __init__(self, spec: SimSpec, *, reply_timeout_s: float = 5.0, start_timeout_s: float = 120.0,
-                 start_method: str = "spawn") -> None:
-        """Start the child and wait until its world is built (``spawn`` is known then)."""
+                 rt_priority: int | None = None, start_method: str = "spawn") -> None:
+        """Start the child and wait until its world is built (``spawn`` is known then).
+
+        ``rt_priority``: run the child SCHED_FIFO at this priority (for a loop that runs SCHED_FIFO
+        above it); a refusal is a warning in ``warnings``. Default: SCHED_BATCH.
+        """
         self.reply_timeout_s = float(reply_timeout_s)
         self._lock = threading.Lock()  # one conversation: a truth request from another thread waits its turn
         self._pending = False  # a command is out and its state not yet received
@@ -353,7 +376,7 @@ class SimProcessBackend:
         self._decode = StateDecoder()
         self._sock, child_sock = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         ctx = mp.get_context(start_method)
-        self._proc = ctx.Process(target=_child_main, args=(child_sock, spec), name="astroclimb-sim", daemon=True)
+        self._proc = ctx.Process(target=_child_main, args=(child_sock, spec, rt_priority), name="astroclimb-sim", daemon=True)
         saved = {k: os.environ.get(k) for k in _THREAD_VARS}
         os.environ.update({k: "1" for k in _THREAD_VARS})  # its small matrices gain nothing from more
         try:
@@ -376,6 +399,7 @@ class SimProcessBackend:
         self._sock.settimeout(self.reply_timeout_s)
         self._spawn: Spawn = info["spawn"]
         self.mass_kg: float = info["mass_kg"]
+        self.warnings: list[str] = list(info["warnings"])
         self.truth = ProcessTruth(self, info["latest"], info["every"])
 
     # ------------------------------------------------------------------ Backend

@@ -103,7 +103,7 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
               hurst: float | None = None, terrain: HeightMap | None = None,
               spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
               grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
-              record_truth: bool = True, process: bool = False) -> SimSetup:
+              record_truth: bool = True, process: bool = False, rt_priority: int | None = None) -> SimSetup:
     """The simulated robot on its asteroid, ready for ``backend.open(1 / cfg.loop.rate_hz)``.
 
     Args:
@@ -116,6 +116,8 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
         record_truth: False leaves the truth at its first sample (benchmarks of the backend alone).
         process: host the world in its own process (:mod:`sim.process`), for a loop paced to
             wall-clock; the same commands give the same states as in-process.
+        rt_priority: with ``process``, run the world SCHED_FIFO at this priority (below a real-time
+            loop's); default SCHED_BATCH.
     """
     spec = sim_spec(cfg, terrain_seed=terrain_seed, sigma_m=sigma_m, hurst=hurst, terrain=terrain,
                     spawn_xy_m=spawn_xy_m, spawn_yaw_rad=spawn_yaw_rad, grasped=grasped, imu_seed=imu_seed,
@@ -123,7 +125,7 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
     if process:
         from sim.process import SimProcessBackend
 
-        backend = SimProcessBackend(spec)
+        backend = SimProcessBackend(spec, rt_priority=rt_priority)
         return SimSetup(backend=backend, truth=backend.truth, terrain=spec.terrain, world=None)
     world, truth, backend = spec.build()
     return SimSetup(backend=backend, truth=truth, terrain=spec.terrain, world=world)

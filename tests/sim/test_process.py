@@ -158,8 +158,19 @@ def test_a_hung_child_times_out_and_close_still_reaps_it(spec):
 
 def test_close_before_open_and_twice_is_safe(spec):
     b = SimProcessBackend(spec)
+    assert os.sched_getscheduler(b.pid) == os.SCHED_BATCH  # a command arriving never preempts the loop
     b.close()
     b.close()
     assert not b._proc.is_alive() and b._proc.exitcode == 0
     assert b.truth.summary().samples == 1  # fetched at close: the spawn sample
 
+
+
+def test_a_realtime_world_runs_sched_fifo_or_says_why_not(spec):
+    with SimProcessBackend(spec, rt_priority=10) as b:
+        if b.warnings:
+            assert "SCHED_FIFO priority 10 not granted" in b.warnings[0]
+            assert os.sched_getscheduler(b.pid) == os.SCHED_BATCH
+        else:
+            assert os.sched_getscheduler(b.pid) == os.SCHED_FIFO
+            assert os.sched_getparam(b.pid).sched_priority == 10
