@@ -84,8 +84,9 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     rate = args.rate or cfg.loop.rate_hz
     if sim_process is None:
         sim_process = bool(args.realtime)
+    # under realtime_os the loop runs SCHED_FIFO (priority 50); the world's process just below it
     setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                      truth_every=truth_every, process=sim_process)
+                      truth_every=truth_every, process=sim_process, rt_priority=40 if realtime_os else None)
     backend = setup.backend
     steps = 4 * args.cycles
     try:
@@ -107,6 +108,7 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     summary = walk_summary(result, args.planner)
     summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], setup.truth))
     summary["sim_process"] = not setup.in_process
+    summary["warnings"] = summary["warnings"] + list(getattr(backend, "warnings", []))
     return summary
 
 
