@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
@@ -40,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rt", action="store_true",
                    help="ask the OS for real-time treatment (SCHED_FIFO, mlockall), as on the robot; "
                         "refusals are warnings")
+    p.add_argument("--telemetry-compare", type=Path, default=None, metavar="PATH.rrd",
+                   help="two runs back to back, without telemetry and then with --rerun save PATH.rrd: "
+                        "both figure sets and their ratios")
     from controller.cli.telemetry_args import add_rerun_args
 
     add_rerun_args(p)
@@ -47,7 +51,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from controller.cli.sim_cmd import simulate
     from controller.errors import ConfigError
 
     cfg = config_of(args)
@@ -55,6 +58,25 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seconds: expected a number in [1, 3600], got {args.seconds}")
     if args.truth_every is not None and not 1 <= args.truth_every <= 10000:
         raise ConfigError(f"--truth-every: expected a whole number in [1, 10000], got {args.truth_every}")
+    if args.telemetry_compare is None:
+        emit(measure(cfg, args), args.json, human)
+        return 0
+    if args.rerun != "off":
+        raise ConfigError("--telemetry-compare runs without telemetry and with --rerun save itself; drop --rerun")
+    without = measure(cfg, args)
+    with_ = measure(cfg, argparse.Namespace(**{**vars(args), "rerun": "save", "rerun_path": args.telemetry_compare}))
+    ratios = {k: with_[k] / without[k] if without[k] > 0 else None for k in COMPARED}
+    emit({"without_telemetry": without, "with_telemetry": with_, "ratios": ratios}, args.json, human_compare)
+    return 0
+
+
+COMPARED = ("compute_p50_s", "compute_p99_s", "lateness_p99_s", "overrun_fraction")  # ratios: with / without
+
+
+def measure(cfg: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """One paced walk of ``--seconds``: the loop's figures."""
+    from controller.cli.sim_cmd import simulate
+
     old = sys.getswitchinterval()
     sys.setswitchinterval(args.switch_interval)
     try:
@@ -71,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         sys.setswitchinterval(old)
     loop = summary["loop"]
-    result: dict[str, Any] = {
+    return {
         "rate_hz": loop["rate_hz"], "cycles": loop["cycles"], "seconds": loop["wall_s"],
         "compute_p50_s": loop["compute_p50_s"], "compute_p99_s": loop["compute_p99_s"],
         "compute_max_s": loop["compute_max_s"], "lateness_p99_s": loop["lateness_p99_s"],
@@ -82,17 +104,30 @@ def run(args: argparse.Namespace) -> int:
         "rerun": args.rerun, "spin_us": args.spin_us, "rt": args.rt, "warnings": summary.get("warnings", []),
     }
 
-    def human(r: dict[str, Any]) -> str:
-        return "\n".join([
-            f"controller loop at {r['rate_hz']:.0f} Hz, paced to wall-clock, {r['cycles']} cycles in {r['seconds']:.1f} s"
-            f" (telemetry: {r['rerun']}), RAMP walking ({r['steps_completed']} steps)",
-            f"  compute (controller.update)   p50 {r['compute_p50_s'] * 1e6:7.1f} us   p99 {r['compute_p99_s'] * 1e6:7.1f} us"
-            f"   max {r['compute_max_s'] * 1e3:6.2f} ms",
-            f"  wake-up lateness              p99 {r['lateness_p99_s'] * 1e6:7.1f} us",
-            f"  backend read / write (sim)    p50 {r['read_p50_s'] * 1e6:7.1f} us / {r['write_p50_s'] * 1e6:7.1f} us"
-            + ("   (world in its own process: read waits for its step)" if r["sim_process"]
-               else "   (world in the loop's thread: write steps it)"),
-            f"  overruns                      {r['overruns']} ({100 * r['overrun_fraction']:.3f} % of cycles)"])
 
-    emit(result, args.json, human)
-    return 0
+def human(r: dict[str, Any]) -> str:
+    lines = [
+        f"controller loop at {r['rate_hz']:.0f} Hz, paced to wall-clock, {r['cycles']} cycles in {r['seconds']:.1f} s"
+        f" (telemetry: {r['rerun']}), RAMP walking ({r['steps_completed']} steps)",
+        f"  compute (controller.update)   p50 {r['compute_p50_s'] * 1e6:7.1f} us   p99 {r['compute_p99_s'] * 1e6:7.1f} us"
+        f"   max {r['compute_max_s'] * 1e3:6.2f} ms",
+        f"  wake-up lateness              p99 {r['lateness_p99_s'] * 1e6:7.1f} us",
+        f"  backend read / write (sim)    p50 {r['read_p50_s'] * 1e6:7.1f} us / {r['write_p50_s'] * 1e6:7.1f} us"
+        + ("   (world in its own process: read waits for its step)" if r["sim_process"]
+           else "   (world in the loop's thread: write steps it)"),
+        f"  overruns                      {r['overruns']} ({100 * r['overrun_fraction']:.3f} % of cycles)"]
+    t = r["telemetry"]
+    if t:
+        lines.append(f"  telemetry                     {t['rows_logged']} rows logged, {t['rows_dropped']} dropped; "
+                     f"hook p50 {t['push_cost_p50_s'] * 1e6:.1f} us, p99 {t['push_cost_p99_s'] * 1e6:.1f} us")
+    return "\n".join(lines)
+
+
+def human_compare(r: dict[str, Any]) -> str:
+    a, b, q = r["without_telemetry"], r["with_telemetry"], r["ratios"]
+    out = [human(a), human(b), f"  {'':30s}{'without':>10s}{'with':>10s}{'with/without':>14s}"]
+    for key, name, scale in zip(COMPARED, ("compute p50 (us)", "compute p99 (us)", "lateness p99 (us)",
+                                           "overruns (% of cycles)"), (1e6, 1e6, 1e6, 100.0)):
+        ratio = f"{q[key]:14.2f}" if q[key] is not None else f"{'-':>14s}"
+        out.append(f"  {name:30s}{a[key] * scale:10.3f}{b[key] * scale:10.3f}{ratio}")
+    return "\n".join(out)
