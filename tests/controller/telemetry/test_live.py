@@ -343,6 +343,24 @@ def test_bench_telemetry_reports_push_cost_and_drain_throughput():
     assert r["drain_rows_per_s"] > 1000
 
 
+def test_bench_loop_telemetry_compare_reports_both_runs_and_their_ratios(tmp_path, capsys):
+    from controller.cli import main
+
+    path = tmp_path / "compare.rrd"
+    assert main(["bench", "loop", "--json", "--seconds", "1", "--telemetry-compare", str(path)]) == 0
+    r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    a, b = r["without_telemetry"], r["with_telemetry"]
+    assert a["rerun"] == "off" and a["telemetry"] is None
+    assert b["rerun"] == "save" and b["telemetry"]["rows_logged"] > 50 and b["telemetry"]["rows_dropped"] == 0
+    for k in ("compute_p50_s", "compute_p99_s", "lateness_p99_s", "overrun_fraction"):
+        assert r["ratios"][k] is None if a[k] == 0 else r["ratios"][k] == pytest.approx(b[k] / a[k])
+    rows, _, _ = temporal_rows(path)
+    assert rows["/joints/lf_yaw"] == b["telemetry"]["rows_logged"]
+    assert main(["bench", "loop", "--seconds", "1", "--telemetry-compare", str(path), "--rerun", "save",
+                 "--rerun-path", str(path)]) == 2
+    assert "drop --rerun" in capsys.readouterr().err
+
+
 def test_time_series_can_be_decimated_while_every_gait_event_is_still_logged(tmp_path, model):
     """At 100 Hz of a 200 Hz loop the recording holds every second cycle's numbers, and the text log
     still has every transition (events are taken every cycle)."""
