@@ -107,3 +107,26 @@ def test_batched_rotation_log_equals_the_reference():
     R = Rotation.from_rotvec(Rotation.random(30, random_state=3).as_rotvec() * 0.5).as_matrix()
     R = np.concatenate([R, np.eye(3)[None]])
     np.testing.assert_allclose(_rot_log_batch(R), np.array([rot_log(r) for r in R]), atol=1e-12)
+
+
+def test_on_rough_ground_rams_swing_clears_the_terrain_where_the_baselines_cuts_into_it(model):
+    """A Hurst 0.3 fractal terrain (sim's generator, the walk's world): at every control-rate sample of
+    the first swing, RAMP's palm is above where it would rest on the terrain, by the configured 5 mm
+    once 4 mm away from the feet; the baseline's polynomial swing, which knows only the stride, goes into
+    a slope there."""
+    from controller.planning.foothold import resting_heights_m
+    from sim.fractal import fractal_heightmap
+
+    terrain = fractal_heightmap(1.28, 0.005, 0.03, 0.3, 2)
+    params = PlannerParams()
+    start = initial_stance(model, terrain, params)
+    clear = {}
+    for planner in (RampPlanner(model, terrain, params), BaselinePlanner(model, terrain, params)):
+        path = planner.plan(start, "lh").swing_path_world_m
+        c = path[:, 2] - resting_heights_m(terrain, path[:, :2], model.palm_radius_m)
+        away = np.minimum(np.linalg.norm(path[:, :2] - path[0, :2], axis=1),
+                          np.linalg.norm(path[:, :2] - path[-1, :2], axis=1)) > 0.004
+        clear[planner.name] = (float(c.min()), float(c[away].min()))
+    assert clear["ramp"][0] > -2e-4
+    assert clear["ramp"][1] > params.swing_clearance_m - 1e-3
+    assert clear["baseline"][0] < -5e-4
