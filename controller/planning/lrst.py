@@ -8,19 +8,25 @@ L = H_bm,sw(phi) phi_dot is the swing limb's momentum with the base held still, 
 about the base origin** (the base CoM): linear, and angular about that point. h(t) is the foot's height
 above the straight start-end chord (vertical, world frame).
 
+Beyond the paper (``ground``, optional): the foot must stay above where the palm would rest on the
+known terrain, plus a clearance reached within a few millimetres of the start and end feet (the
+paper's h is over the chord only, and on rough ground its optimum can drive the palm into a slope
+rising ahead, or graze a steep foothold for the swing's slow last tenth).
+
 How it is solved:
-- The path is sampled every ``sample_dt_s``; the IK of all samples is one vectorised closed-form call.
+- The path is sampled every ``sample_dt_s``; the IK of all samples is closed form.
 - dL_lin/dt = d^2/dt^2 sum_l m_l c_l and dL_ang/dt = sum_l m_l c_l x c_l'' + d/dt sum_l I_l w_l, which
   is d/dt (H_bm phi_dot) written out per link (exact H_bm at every sample, no interpolation: the limb
   moves in the plane of its yaw, so the link CoMs and rotations have flat closed forms), with central
   differences in time. It agrees with the model's H_bm phi_dot to the discretisation (tested).
 - Epigraph form makes the maxima exact: min C1 s1 + C2 s2 + C3 s3 with s1 >= |dL_lin/dt| at every
   sample within a few samples of a local peak (peaks of at least half the max), s2 likewise,
-  s3 >= |h_sw - max h| and every joint bound's smallest slack >= 0 (the knee's as the knee cosine,
-  smooth even out of reach). SLSQP with exact gradients (forward mode by hand through the Bezier,
-  the closed-form IK and the rates: one evaluation with its Jacobian is ~50 small numpy operations);
-  if a sample left out ends above its bound, it joins and SLSQP resumes from there. Warm start from
-  the previous swing of the same limb when it scores better than the default guess.
+  s3 >= |h_sw - max h|, every joint bound's smallest slack >= 0 (the knee's as the knee cosine,
+  smooth even out of reach), and the ground clearance >= 0 next to its local minima near the ground.
+  SLSQP with exact gradients (forward mode by hand through the Bezier, the closed-form IK and the
+  rates, compiled in :mod:`controller.planning.lrst_kernel`); if a sample left out ends above its
+  bound (or below the ground), it joins and SLSQP resumes from there. Warm start from the previous
+  swing of the same limb when it scores better than the default guess.
 """
 
 from __future__ import annotations
