@@ -123,6 +123,12 @@ class SimBackend:
         """Validate and apply one command, then advance one control period of physics."""
         self._require_open()
         validate_command(command)
+        self.apply(command)
+
+    def apply(self, command: Command) -> None:
+        """:meth:`write` for a command its caller has validated (:mod:`sim.process` checks it in the
+        parent, where a bad command must be refused)."""
+        self._require_open()
         world = self.world
         world.set_servos(command.joint_pos_rad, command.joint_vel_rad_s, bool(command.torque_on))
         for i, g in enumerate(command.grippers):

@@ -242,7 +242,11 @@ def _child_main(sock: socket.socket, spec: SimSpec, rt_priority: int | None = No
     try:
         send_object(sock, ("ready", {"spawn": world.spawn, "mass_kg": world.mass_kg, "latest": truth.latest,
                                      "every": truth.every, "warnings": [sched_note] if sched_note else []}))
-        gc.freeze()  # the world's start-up objects: later collections don't walk them
+        # as the loop does during a run: no collector pauses mid-period (the stepping makes no cycles
+        # worth collecting; reference counting frees its garbage)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
         sent = truth.latest
         failed = ""  # an error after an answer was sent: it answers the next message instead
         while True:
@@ -263,7 +267,7 @@ def _child_main(sock: socket.socket, spec: SimSpec, rt_priority: int | None = No
                 continue
             try:
                 if tag == 67:  # b"C"
-                    backend.write(decode_command(buf[:n]))
+                    backend.apply(decode_command(buf[:n]))  # validated in the parent
                     state = backend.read()
                     fresh = truth.latest if truth.latest is not sent else None
                     sent = truth.latest
