@@ -162,19 +162,29 @@ def encode_truth(s: TruthSample) -> np.ndarray:
     return np.concatenate([np.asarray(getattr(s, k), dtype=float).reshape(-1) for k in _COLUMNS])
 
 
-def decode_truth(v: np.ndarray) -> TruthSample:
-    fields: dict[str, Any] = {}
-    i = 0
+def _truth_layout() -> list[tuple[str, slice, tuple[int, ...], int]]:
+    out, i = [], 0
     for k, shape in _COLUMNS.items():
         n = _TRUTH_SIZES[k]
-        chunk = v[i:i + n]
+        out.append((k, slice(i, i + n), shape, 1 if k in _FLOAT_FIELDS else 2 if k == "attached" else 0))
         i += n
-        if k in _FLOAT_FIELDS:
-            fields[k] = float(chunk[0])
-        elif k == "attached":
-            fields[k] = chunk.reshape(shape) != 0.0
+    return out
+
+
+_TRUTH_LAYOUT = _truth_layout()
+
+
+def decode_truth(v: np.ndarray) -> TruthSample:
+    """A sample from its vector; the arrays are views of ``v`` (a telemetry provider may call this
+    every cycle in the loop's thread)."""
+    fields: dict[str, Any] = {}
+    for k, sl, shape, kind in _TRUTH_LAYOUT:
+        if kind == 0:
+            fields[k] = v[sl].reshape(shape)
+        elif kind == 1:
+            fields[k] = v[sl.start].item()
         else:
-            fields[k] = chunk.reshape(shape).copy()
+            fields[k] = v[sl] != 0.0
     return TruthSample(**fields)
 
 
