@@ -84,6 +84,11 @@ def test_latest_truth_rides_back_with_the_states_one_period_behind(spec):
             assert b.read().t_s == pytest.approx(k * PERIOD_S)
             assert b.truth.latest.t_s == pytest.approx((k - 1) * PERIOD_S)
             assert b.truth.latest.attached.dtype == bool and b.truth.latest.attached.all()
+        # what the telemetry reads of it, by attribute, as of the in-process GroundTruth
+        from controller.cli.telemetry_args import truth_from_ground_truth
+
+        reading = truth_from_ground_truth(b.truth, b.mass_kg)()
+        assert reading.feet_m.shape == (4, 3) and reading.gia_margin_m_s2 > 0.0
 
 
 def test_a_bad_command_is_refused_in_the_caller_and_nothing_reaches_the_physics(spec):
