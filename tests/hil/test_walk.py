@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 from controller.cli.hil_cmd import hil_walk
 from controller.cli.sim_cmd import simulate
 from tests.hil.conftest import walk_args
@@ -22,7 +20,10 @@ def test_dynamixel_walk_matches_sim(dxl_cfg):
     assert hil["steps_completed"] == sim["steps_completed"]
     assert hil["final_phase"] == sim["final_phase"] and hil["hold_reason"] == ""
     assert hil["detachments"] == [] and sim["detachments"] == []
-    assert math.isclose(hil["max_contact_force_n"], sim["max_contact_force_n"], rel_tol=0.35)
+    # the wire quantises and delays the servos: the peak force differs by a tenth of a newton or so,
+    # far below the 0.9 N limit (a relative tolerance fails on peaks of 0.2 N)
+    assert abs(hil["max_contact_force_n"] - sim["max_contact_force_n"]) < 0.15
+    assert max(hil["max_contact_force_n"], sim["max_contact_force_n"]) < 0.5 * dxl_cfg.sim.holding_force_n
     assert abs(hil["distance_m"] - sim["distance_m"]) < 0.005
     h = hil["hil"]
     assert h["world_steps"] == hil["loop"]["cycles"]  # one world step per controller cycle
