@@ -35,9 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sim-in-process", action="store_true",
                    help="step the simulated world in the loop's own thread (as before the world had its own "
                         "process; for comparison): the physics then counts in the loop's write")
-    p.add_argument("--truth-every", type=int, default=None,
-                   help="record ground truth every this many periods (default 1 with the world in its own "
-                        "process, 10 in-process)")
+    p.add_argument("--truth-every", type=int, default=10,
+                   help="record ground truth every this many periods (default 10; the world's own process "
+                        "records it after each answer, off the loop, but 1 doubles that process's CPU)")
     p.add_argument("--rt", action="store_true",
                    help="ask the OS for real-time treatment (SCHED_FIFO, mlockall), as on the robot; "
                         "refusals are warnings")
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_of(args)
     if not 1.0 <= args.seconds <= 3600.0:
         raise ConfigError(f"--seconds: expected a number in [1, 3600], got {args.seconds}")
-    if args.truth_every is not None and not 1 <= args.truth_every <= 10000:
+    if not 1 <= args.truth_every <= 10000:
         raise ConfigError(f"--truth-every: expected a whole number in [1, 10000], got {args.truth_every}")
     if args.telemetry_compare is None:
         emit(measure(cfg, args), args.json, human)
@@ -84,10 +84,10 @@ def measure(cfg: Any, args: argparse.Namespace) -> dict[str, Any]:
         sim_args.planner, sim_args.terrain_seed, sim_args.sigma, sim_args.hurst = "ramp", None, None, None
         sim_args.cycles = max(1, math.ceil(args.seconds / 14.0))
         sim_args.realtime, sim_args.quiet = True, True
-        # with the world in its own process, truth is recorded there after each answer, at no cost to
-        # the loop; in-process it is the loop's write, so every 10th period (evaluation only)
+        # ground truth is evaluation only: in-process it is part of the loop's write; in its own process
+        # it is recorded after each answer, off the loop, but still takes CPU the world's answers need
         in_process = args.sim_in_process
-        truth_every = args.truth_every or (10 if in_process else 1)
+        truth_every = args.truth_every
         summary = simulate(cfg, sim_args, max_s=args.seconds, truth_every=truth_every, spin_s=args.spin_us * 1e-6,
                            realtime_os=args.rt, sim_process=not in_process)
     finally:

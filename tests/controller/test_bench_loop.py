@@ -12,8 +12,8 @@ def _bench(capsys, *extra):
     return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
-def test_bench_loop_runs_the_world_in_its_own_process_with_truth_every_period(capsys):
-    r = _bench(capsys)
+def test_bench_loop_runs_the_world_in_its_own_process(capsys):
+    r = _bench(capsys, "--truth-every", "1")
     assert r["sim_process"] is True and r["truth_every"] == 1
     assert 100 <= r["cycles"] <= 500 and r["seconds"] == pytest.approx(1.0, abs=0.3)  # overruns skip cycles
     for key in ("compute_p50_s", "compute_p99_s", "lateness_p99_s", "overrun_fraction", "read_p50_s", "write_p50_s"):
