@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import sys
 from pathlib import Path
 from typing import Any
@@ -42,8 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="ask the OS for real-time treatment (SCHED_FIFO, mlockall), as on the robot; "
                         "refusals are warnings")
     p.add_argument("--telemetry-compare", type=Path, default=None, metavar="PATH.rrd",
-                   help="two runs back to back, without telemetry and then with --rerun save PATH.rrd: "
-                        "both figure sets and their ratios")
+                   help="runs without telemetry and with --rerun save PATH.rrd, alternating: both figure sets, "
+                        "their medians and the ratios of the medians")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="with --telemetry-compare: pairs of runs, interleaved (default 1; on a shared machine "
+                        "single runs differ by more than telemetry costs)")
     from controller.cli.telemetry_args import add_rerun_args
 
     add_rerun_args(p)
@@ -63,10 +67,18 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.rerun != "off":
         raise ConfigError("--telemetry-compare runs without telemetry and with --rerun save itself; drop --rerun")
-    without = measure(cfg, args)
-    with_ = measure(cfg, argparse.Namespace(**{**vars(args), "rerun": "save", "rerun_path": args.telemetry_compare}))
-    ratios = {k: with_[k] / without[k] if without[k] > 0 else None for k in COMPARED}
-    emit({"without_telemetry": without, "with_telemetry": with_, "ratios": ratios}, args.json, human_compare)
+    if not 1 <= args.repeat <= 100:
+        raise ConfigError(f"--repeat: expected a whole number in [1, 100], got {args.repeat}")
+    saving = argparse.Namespace(**{**vars(args), "rerun": "save", "rerun_path": args.telemetry_compare})
+    without, with_ = [], []
+    for _ in range(args.repeat):  # interleaved: a drift in the machine's load falls on both
+        without.append(measure(cfg, args))
+        with_.append(measure(cfg, saving))
+    med = {name: {k: statistics.median(r[k] for r in runs) for k in COMPARED}
+           for name, runs in (("without", without), ("with", with_))}
+    ratios = {k: med["with"][k] / med["without"][k] if med["without"][k] > 0 else None for k in COMPARED}
+    emit({"without_telemetry": without, "with_telemetry": with_, "median_without": med["without"],
+          "median_with": med["with"], "ratios": ratios}, args.json, human_compare)
     return 0
 
 
@@ -124,8 +136,10 @@ def human(r: dict[str, Any]) -> str:
 
 
 def human_compare(r: dict[str, Any]) -> str:
-    a, b, q = r["without_telemetry"], r["with_telemetry"], r["ratios"]
-    out = [human(a), human(b), f"  {'':30s}{'without':>10s}{'with':>10s}{'with/without':>14s}"]
+    a, b, q = r["median_without"], r["median_with"], r["ratios"]
+    out = [human(x) for pair in zip(r["without_telemetry"], r["with_telemetry"]) for x in pair]
+    n = len(r["without_telemetry"])
+    out.append(f"  {'run' if n == 1 else f'median of {n} runs':30s}{'without':>10s}{'with':>10s}{'with/without':>14s}")
     for key, name, scale in zip(COMPARED, ("compute p50 (us)", "compute p99 (us)", "lateness p99 (us)",
                                            "overruns (% of cycles)"), (1e6, 1e6, 1e6, 100.0)):
         ratio = f"{q[key]:14.2f}" if q[key] is not None else f"{'-':>14s}"
