@@ -184,22 +184,22 @@ class Telemetry:
             return self._stats if self._stats is not None else self.stats()
         self._closed = True
         self._stopping.set()
+        gave_up = False
         if self._link is not None:
             os.write(self._wake_w, b"x")
             self._link.join(timeout_s)
             if self._link.is_alive():  # stuck (stopped, or a sink that hangs): give up on it, say so once
-                self._child_lost = True
+                gave_up = self._child_lost = True
                 self._warn(f"rerun: the telemetry process did not finish within {timeout_s:.0f} s and was stopped; "
                            "the recording may be incomplete and the rows it did not log are counted as dropped")
         proc = self.process
         if proc is not None:
-            proc.join(2.0 if self._done else 0.5)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join(2.0)
-            if proc.is_alive():
+            proc.join(0.5 if gave_up else timeout_s)  # done: it exits; link failed: it finishes the file first
+            if proc.is_alive():  # nothing left to save: SIGKILL also ends a stopped process
                 proc.kill()
                 proc.join(2.0)
+                if self._link is not None:
+                    self._link.join(1.0)  # it sees the process end and returns
         if self._link is not None and not self._link.is_alive():
             for fd in (self._wake_r, self._wake_w):
                 os.close(fd)
@@ -360,6 +360,12 @@ class Telemetry:
                     return self._lost()
         except (OSError, EOFError, ValueError):  # a broken pipe: the process is gone
             return self._lost()
+        except Exception as exc:  # e.g. an event that does not pickle: without the link, telemetry stops
+            self._child_lost = True
+            self._warn(f"rerun: the telemetry link failed ({type(exc).__name__}: {exc}); telemetry is off for the "
+                       "rest of the run and the rows not logged are counted as dropped; control is unaffected")
+            conn.close()  # the process sees the end, logs what it was vouched for and finishes the file
+            self._ready.set()
 
     def _receive(self) -> bool:
         """Handle the process's messages; False when it is gone."""

@@ -343,19 +343,23 @@ def test_bench_telemetry_reports_push_cost_and_drain_throughput():
     assert r["drain_rows_per_s"] > 1000
 
 
-def test_bench_loop_telemetry_compare_reports_both_runs_and_their_ratios(tmp_path, capsys):
+def test_bench_loop_telemetry_compare_reports_interleaved_runs_their_medians_and_ratios(tmp_path, capsys):
     from controller.cli import main
 
     path = tmp_path / "compare.rrd"
-    assert main(["bench", "loop", "--json", "--seconds", "1", "--telemetry-compare", str(path)]) == 0
+    assert main(["bench", "loop", "--json", "--seconds", "1", "--telemetry-compare", str(path), "--repeat", "2"]) == 0
     r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    a, b = r["without_telemetry"], r["with_telemetry"]
-    assert a["rerun"] == "off" and a["telemetry"] is None
-    assert b["rerun"] == "save" and b["telemetry"]["rows_logged"] > 50 and b["telemetry"]["rows_dropped"] == 0
+    assert len(r["without_telemetry"]) == len(r["with_telemetry"]) == 2
+    for a, b in zip(r["without_telemetry"], r["with_telemetry"]):
+        assert a["rerun"] == "off" and a["telemetry"] is None
+        assert b["rerun"] == "save" and b["telemetry"]["rows_logged"] > 50 and b["telemetry"]["rows_dropped"] == 0
     for k in ("compute_p50_s", "compute_p99_s", "lateness_p99_s", "overrun_fraction"):
-        assert r["ratios"][k] is None if a[k] == 0 else r["ratios"][k] == pytest.approx(b[k] / a[k])
-    rows, _, _ = temporal_rows(path)
-    assert rows["/joints/lf_yaw"] == b["telemetry"]["rows_logged"]
+        lo, hi = sorted(x[k] for x in r["without_telemetry"])
+        assert r["median_without"][k] == pytest.approx((lo + hi) / 2)
+        a, b = r["median_without"][k], r["median_with"][k]
+        assert r["ratios"][k] is None if a == 0 else r["ratios"][k] == pytest.approx(b / a)
+    rows, _, _ = temporal_rows(path)  # the last run's recording
+    assert rows["/joints/lf_yaw"] == r["with_telemetry"][-1]["telemetry"]["rows_logged"]
     assert main(["bench", "loop", "--seconds", "1", "--telemetry-compare", str(path), "--rerun", "save",
                  "--rerun-path", str(path)]) == 2
     assert "drop --rerun" in capsys.readouterr().err
@@ -436,3 +440,25 @@ def test_a_stuck_telemetry_process_is_given_up_on_at_close_within_the_timeout(tm
     assert len(caught) == 1
     assert stats.rows_pushed == 100 and stats.rows_logged + stats.rows_dropped == 100
     assert not tel.process.is_alive()
+
+
+def test_an_event_that_cannot_cross_to_the_telemetry_process_is_one_warning_and_the_file_still_finishes(tmp_path):
+    from controller.telemetry.ring import Event
+
+    path = tmp_path / "link.rrd"
+    tel = Telemetry(SinkSpec("save", path=path), batch_period_s=0.05, announce=None).start()
+    assert tel.wait_ready(30)
+    cmd = Command(np.zeros(12))
+    for k in range(20):
+        tel.on_cycle(k, _state(k * 0.002), cmd)
+    time.sleep(0.3)  # the first 20 rows are vouched for and logged
+    tel.events.put(Event(20, 0.04, "plan_error", lambda: None))  # a lambda does not pickle
+    for k in range(20, 40):
+        tel.on_cycle(k, _state(k * 0.002), cmd)
+    with pytest.warns(TelemetryWarning, match="telemetry link failed") as caught:
+        time.sleep(0.3)
+        stats = tel.close()
+    assert len(caught) == 1
+    assert stats.rows_logged >= 20 and stats.rows_logged + stats.rows_dropped == 40 and stats.rows_dropped > 0
+    rows, _, _ = temporal_rows(path)  # a complete file with what was logged
+    assert rows["/joints/lf_yaw"] == stats.rows_logged
