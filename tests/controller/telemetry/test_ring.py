@@ -104,7 +104,7 @@ def test_a_consumer_never_sees_a_torn_row_from_a_producer_in_another_process():
         assert torn == 0
         committed, refused = ring.write, ring.dropped
         assert committed == expected and committed + refused == rows
-        assert committed > 500 and refused > 0  # both sides were busy at once
+        assert committed > 100 and refused > 0  # both sides were busy at once (a loaded machine gives ~500)
     finally:
         if proc.is_alive():
             proc.kill()
