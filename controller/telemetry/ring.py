@@ -25,7 +25,6 @@ import numpy as np
 HEAD, REFUSED = 0, 1  # producer's cache line (int64 slots 0..7)
 TAIL = 8  # consumer's cache line (slots 8..15); slots 9.. are the consumer's report counters
 REPORT = slice(9, 16)
-N_REPORT = 7
 _HEADER_SLOTS = 16  # 128 bytes: two cache lines, the rows start aligned after them
 
 
@@ -127,7 +126,7 @@ class TelemetryRing:
 
     @property
     def report(self) -> np.ndarray:
-        """The consumer's own counters (N_REPORT int64), readable by the producer at any time."""
+        """The consumer's own counters (7 int64), readable by the producer at any time."""
         return self._hdr[REPORT]
 
     # ------------------------------------------------------------------ lifetime
