@@ -24,6 +24,7 @@ from typing import Callable, Hashable
 
 import numpy as np
 
+from controller.child_env import one_blas_thread
 from controller.errors import AstroclimbError
 from controller.planning.basemove import refit_base_move
 from controller.planning.step import StanceState, StepPlan, StepPlanner
@@ -200,7 +201,6 @@ def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, r
         results.put(("outcome", _run_job(planner, *item)))
 
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class ProcessPlannerWorker(_Worker):
@@ -223,18 +223,8 @@ class ProcessPlannerWorker(_Worker):
     def start(self, timeout_s: float = 120.0) -> None:
         self._proc = self._ctx.Process(target=_process_main, args=(self._make, self._requests, self._results),
                                        name="astroclimb-planner", daemon=True)
-        # one BLAS/OpenMP thread in the planner: its small matrices gain nothing from more, and a
-        # second thread would take the core the control loop runs on
-        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: "1" for k in _THREAD_VARS})
-        try:
+        with one_blas_thread():
             self._proc.start()
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
         deadline = time.monotonic() + timeout_s
         while True:  # wait for its word, but notice at once if it died instead
             try:

@@ -31,6 +31,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from controller.child_env import one_blas_thread
 from controller.backend import Command, RobotState
 from controller.robot.describe import URDF_PATH
 from controller.telemetry import layout as L
@@ -42,7 +43,6 @@ from controller.telemetry.sinks import SinkSpec, SinkStatus
 from controller.terrain import HeightMap
 
 COST_SAMPLES = 1 << 16
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @dataclass(frozen=True)
@@ -151,21 +151,14 @@ class Telemetry:
         parent, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=drain_main, args=(self._job, child), name="astroclimb-telemetry",
                                    daemon=True)
-        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: "1" for k in _THREAD_VARS})  # its small arrays gain nothing from BLAS threads
         try:
-            self.process.start()
+            with one_blas_thread():  # its small arrays gain nothing from BLAS threads
+                self.process.start()
         except Exception as exc:
             self.process = None
             self._warn(f"rerun: the telemetry process could not start ({type(exc).__name__}: {exc}); telemetry off")
             self._ready.set()
             return self
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
         child.close()
         self._conn = parent
         self._wake_r, self._wake_w = os.pipe()
