@@ -1,4 +1,4 @@
-"""The environment a helper process (planner, telemetry) is started with."""
+"""The environment a helper process (planner, telemetry) is started with, and how it yields the CPU."""
 
 from __future__ import annotations
 
@@ -23,3 +23,18 @@ def one_blas_thread() -> Iterator[None]:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def background(niceness: int, idle: bool = False) -> None:
+    """Put the calling process below the control loop: ``niceness``, and with ``idle`` Linux's SCHED_IDLE
+    (it runs only on a core nothing else wants, and a waking loop preempts it at once; the threads it
+    starts later inherit both). Refusals are ignored: the process then just competes at its nice level."""
+    try:
+        os.nice(niceness)
+    except OSError:
+        pass
+    if idle and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        except OSError:
+            pass

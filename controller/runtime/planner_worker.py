@@ -14,7 +14,6 @@ small picklable objects that get the worker's own planner.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import queue
 import threading
 import time
@@ -24,7 +23,7 @@ from typing import Callable, Hashable
 
 import numpy as np
 
-from controller.child_env import one_blas_thread
+from controller.child_env import background, one_blas_thread
 from controller.errors import AstroclimbError
 from controller.planning.basemove import refit_base_move
 from controller.planning.step import StanceState, StepPlan, StepPlanner
@@ -184,10 +183,7 @@ def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, r
     It runs below the loop's priority (``niceness``): planning is background work, and on a machine
     with few cores the loop must win the CPU whenever both want it.
     """
-    try:
-        os.nice(niceness)
-    except OSError:
-        pass
+    background(niceness)
     try:
         planner = make_planner()
     except Exception as exc:  # noqa: BLE001 - reported to the parent's start()

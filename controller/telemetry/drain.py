@@ -1,9 +1,11 @@
 """The telemetry process: opens the sink, logs the static scene, then drains the shared ring into Rerun.
 
 It is started by :class:`controller.telemetry.live.Telemetry` (spawn context) with a picklable
-:class:`DrainJob` and one end of a pipe. It runs niced, so on a machine with few cores the control loop
-wins the CPU whenever both want it; its interpreter, arrow conversion and rerun's own threads never
-touch the loop's process.
+:class:`DrainJob` and one end of a pipe. It runs niced and in SCHED_IDLE (rerun's threads too), so on a
+machine with few cores the control loop and the simulated world win the CPU whenever they want it, at
+once (niced alone, a waking loop still waited for the scheduler's granularity now and then); its
+interpreter, arrow conversion and rerun's own threads never touch the loop's process. If the machine
+is full, this process starves and the ring drops rows (counted), never control cycles.
 
 The pipe carries, parent -> child: ``("events", mark, [Event, ...])`` every batch period and
 ``("stop", mark, [...])`` once, where ``mark`` is the ring's commit count read *before* the events were
@@ -17,12 +19,12 @@ so the parent knows them even if this process dies.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from controller.child_env import background
 from controller.telemetry import layout as L
 from controller.telemetry.logger import RerunLogger, Thresholds
 from controller.telemetry.ring import EventQueue, TelemetryRing
@@ -56,10 +58,7 @@ class DrainJob:
 
 def drain_main(job: DrainJob, conn: Any) -> None:
     """The process's entry point."""
-    try:
-        os.nice(job.niceness)
-    except OSError:
-        pass
+    background(job.niceness, idle=True)
     ring = TelemetryRing.attach(job.ring_name, job.capacity, job.width)
     try:
         _Drain(job, ring, conn).run()

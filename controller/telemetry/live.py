@@ -24,7 +24,7 @@ import os
 import threading
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing.connection import wait as wait_any
 from pathlib import Path
 from typing import Any, Callable
@@ -340,11 +340,11 @@ class Telemetry:
                 if time.monotonic() >= next_send:
                     next_send += self.batch_period_s
                     mark = self.ring.write  # read before taking the events (see controller.telemetry.drain)
-                    events = self.events.take_all()
+                    events = [_for_logging(e) for e in self.events.take_all()]
                     if events or mark != sent_mark:
                         conn.send(("events", mark, events))
                         sent_mark = mark
-            conn.send(("stop", self.ring.write, self.events.take_all()))
+            conn.send(("stop", self.ring.write, [_for_logging(e) for e in self.events.take_all()]))
             while not self._done:  # close() bounds how long this may take (it joins with a timeout)
                 ready = wait_any([conn, proc.sentinel], 1.0)
                 if conn in ready and not self._receive():
@@ -405,3 +405,18 @@ class Telemetry:
 
 class TelemetryWarning(UserWarning):
     """A telemetry sink or batch failed; the run goes on without it."""
+
+
+def _for_logging(e: Event) -> Event:
+    """The event as the telemetry process needs it: a plan without its joint setpoints.
+
+    A step plan carries ~0.4 MB of joint angles and rates at the control rate, which the logger never
+    reads (it shows the swing path, the plane, the planned base pose and alpha). Pickling them would
+    hold the loop's interpreter for the copy; without them a plan is ~0.1 MB.
+    """
+    plan = e.payload
+    if e.kind != "plan" or not hasattr(plan, "swing"):
+        return e
+    bare = lambda tr: replace(tr, joints_rad=np.empty((len(tr.joints_rad), 0)),
+                              joint_vel_rad_s=np.empty((len(tr.joints_rad), 0)), joint_acc_rad_s2=None)
+    return replace(e, payload=replace(plan, swing=bare(plan.swing), base_move=bare(plan.base_move)))
