@@ -20,6 +20,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_json_arg(p)
     p.add_argument("--steps", type=int, default=8, help="steps to plan (default 8: two gait cycles)")
     p.add_argument("--seed", type=int, default=None, help="terrain seed (default: the config's sim.terrain.seed)")
+    p.add_argument("--repeat", type=int, default=3,
+                   help="plan the whole walk this many times with fresh planners; times are the medians over "
+                        "every step of every repeat (default 3: this shared machine's speed drifts by 2x "
+                        "over minutes)")
     p.set_defaults(func=run)
 
 
@@ -50,27 +54,38 @@ def run(args: argparse.Namespace) -> int:
     terrain, source = _terrain(cfg, seed)
     model = RobotModel(cfg.urdf_path)
     params = PlannerParams.from_config(cfg)
-    ramp, base = RampPlanner(model, terrain, params), BaselinePlanner(model, terrain, params)
-    start = initial_stance(model, terrain, params, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
+    start0 = initial_stance(model, terrain, params, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
     steps: list[dict[str, Any]] = []
-    limb = None
-    for _ in range(max(1, args.steps)):
-        limb = next_limb(params.order, limb)
-        r = ramp.plan(start, limb)
-        b = base.plan(start, limb)
-        steps.append({"limb": limb, "lrst_time_s": r.figures.lrst_time_s, "plan_time_s": r.figures.plan_time_s,
-                      "baseline_plan_time_s": b.figures.plan_time_s,
-                      "dlin_ramp_n": r.figures.max_dlin_n, "dlin_baseline_n": b.figures.max_dlin_n,
-                      "dang_ramp_nm": r.figures.max_dang_nm, "dang_baseline_nm": b.figures.max_dang_nm,
-                      "swing_height_m": r.figures.swing_height_m, "min_gia_margin": r.figures.min_gia_margin,
-                      "min_gia_margin_baseline": b.figures.min_gia_margin,
-                      "alpha_mean": float(np.mean(r.figures.alpha)), "collision_lift_m": r.collision_lift_m})
-        start = r.end
+    lrst_times: list[list[float]] = []
+    plan_times: list[list[float]] = []
+    for rep in range(max(1, args.repeat)):
+        ramp, base = RampPlanner(model, terrain, params), BaselinePlanner(model, terrain, params)
+        start, limb = start0, None
+        lrst_times.append([])
+        plan_times.append([])
+        for _ in range(max(1, args.steps)):
+            limb = next_limb(params.order, limb)
+            r = ramp.plan(start, limb)
+            lrst_times[-1].append(r.figures.lrst_time_s)
+            plan_times[-1].append(r.figures.plan_time_s)
+            if rep == 0:  # the plans are the same every repeat: the figures come from the first
+                b = base.plan(start, limb)
+                steps.append({"limb": limb, "lrst_time_s": r.figures.lrst_time_s,
+                              "plan_time_s": r.figures.plan_time_s, "baseline_plan_time_s": b.figures.plan_time_s,
+                              "dlin_ramp_n": r.figures.max_dlin_n, "dlin_baseline_n": b.figures.max_dlin_n,
+                              "dang_ramp_nm": r.figures.max_dang_nm, "dang_baseline_nm": b.figures.max_dang_nm,
+                              "swing_height_m": r.figures.swing_height_m, "min_gia_margin": r.figures.min_gia_margin,
+                              "min_gia_margin_baseline": b.figures.min_gia_margin,
+                              "alpha_mean": float(np.mean(r.figures.alpha)), "collision_lift_m": r.collision_lift_m})
+            start = r.end
     col = lambda k: np.array([s[k] for s in steps])
     result = {
         "terrain": source, "seed": seed, "steps_planned": len(steps),
-        "lrst_time_median_s": float(np.median(col("lrst_time_s"))), "lrst_time_max_s": float(col("lrst_time_s").max()),
-        "plan_time_median_s": float(np.median(col("plan_time_s"))), "plan_time_max_s": float(col("plan_time_s").max()),
+        "repeats": len(plan_times),
+        "lrst_time_median_s": float(np.median(lrst_times)), "lrst_time_max_s": float(np.max(lrst_times)),
+        "plan_time_median_s": float(np.median(plan_times)), "plan_time_max_s": float(np.max(plan_times)),
+        "plan_time_median_per_repeat_s": [float(np.median(t)) for t in plan_times],
+        "lrst_time_median_per_repeat_s": [float(np.median(t)) for t in lrst_times],
         "peak_dlin_ratio": float(col("dlin_ramp_n").max() / col("dlin_baseline_n").max()),
         "peak_dang_ratio": float(col("dang_ramp_nm").max() / col("dang_baseline_nm").max()),
         "max_dlin_ramp_n": float(col("dlin_ramp_n").max()), "max_dlin_baseline_n": float(col("dlin_baseline_n").max()),
@@ -91,8 +106,11 @@ def run(args: argparse.Namespace) -> int:
                          f"{s['dlin_ramp_n'] * 1e3:7.1f}/{s['dlin_baseline_n'] * 1e3:<6.1f}"
                          f"{s['dang_ramp_nm'] * 1e3:8.2f}/{s['dang_baseline_nm'] * 1e3:<6.2f}"
                          f"{s['swing_height_m'] * 1e3:11.1f}{s['min_gia_margin']:10.3f}{s['collision_lift_m'] * 1e3:9.1f}")
-        lines.append(f"LRST time median {r['lrst_time_median_s'] * 1e3:.1f} ms, max {r['lrst_time_max_s'] * 1e3:.1f} ms; "
-                     f"step plan median {r['plan_time_median_s'] * 1e3:.1f} ms, max {r['plan_time_max_s'] * 1e3:.1f} ms")
+        per = ", ".join(f"{t * 1e3:.1f}" for t in r["plan_time_median_per_repeat_s"])
+        lines.append(f"over {r['repeats']} repeats (times above: the first): LRST time median "
+                     f"{r['lrst_time_median_s'] * 1e3:.1f} ms, max {r['lrst_time_max_s'] * 1e3:.1f} ms; "
+                     f"step plan median {r['plan_time_median_s'] * 1e3:.1f} ms, max {r['plan_time_max_s'] * 1e3:.1f} ms "
+                     f"(per repeat: {per} ms)")
         lines.append(f"peak dL_lin/dt RAMP/baseline {r['peak_dlin_ratio']:.3f}, dL_ang/dt {r['peak_dang_ratio']:.3f}; "
                      f"lowest swing height {r['swing_height_m'] * 1e3:.1f} mm; min GIA margin {r['min_gia_margin']:.3f} "
                      f"(baseline {r['min_gia_margin_baseline']:.3f}) m/s^2")

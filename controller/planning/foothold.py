@@ -9,12 +9,18 @@ the terrain.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
+from numba import njit
 
 from controller.terrain import Terrain
 
+
+@lru_cache(maxsize=8)
 def _disk_offsets(radius_m: float, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sample offsets (N, 2) on a square grid covering a disk, and the sphere's rise above its bottom."""
+    """Sample offsets (N, 2) on a square grid covering a disk, and the sphere's rise above its bottom
+    (read-only: shared between calls)."""
     n = max(2, int(np.ceil(radius_m / spacing_m)))
     u = np.linspace(-radius_m, radius_m, 2 * n + 1)
     X, Y = np.meshgrid(u, u, indexing="ij")
@@ -22,6 +28,8 @@ def _disk_offsets(radius_m: float, spacing_m: float) -> tuple[np.ndarray, np.nda
     xy = np.stack([X[inside], Y[inside]], axis=1)
     d2 = np.sum(xy * xy, axis=1)
     lift = radius_m - np.sqrt(np.maximum(radius_m * radius_m - d2, 0.0))
+    xy.flags.writeable = False
+    lift.flags.writeable = False
     return xy, lift
 
 
@@ -52,7 +60,7 @@ def rest_field_m(terrain: Terrain, x0_m: float, y0_m: float, step_m: float, nx: 
     """:func:`resting_heights_m` on the regular grid x0 + i step, y0 + j step ((nx, ny)), at once.
 
     The terrain is sampled once on a lattice ``oversample`` times finer than the grid; each node takes
-    the highest push of the sphere's disk over that lattice (one whole-grid maximum per disk offset).
+    the highest push of the sphere's disk over that lattice.
     """
     fine = step_m / oversample
     r = int(np.ceil(palm_radius_m / fine))
@@ -60,14 +68,29 @@ def rest_field_m(terrain: Terrain, x0_m: float, y0_m: float, step_m: float, nx: 
     iy = np.arange(-r, (ny - 1) * oversample + r + 1)
     X, Y = np.meshgrid(x0_m + fine * ix, y0_m + fine * iy, indexing="ij")
     z = np.asarray(terrain.height(X, Y), float)
+    a, b = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+    d2 = (a * fine) ** 2 + (b * fine) ** 2
+    inside = d2 <= palm_radius_m ** 2 * (1.0 + 1e-12)
+    lift = palm_radius_m - np.sqrt(np.maximum(palm_radius_m ** 2 - d2[inside], 0.0))
+    return _highest_push(z, r + a[inside], r + b[inside], lift, oversample, nx, ny)
+
+
+@njit(cache=True)
+def _highest_push(z, ia, ib, lift, oversample, nx, ny):  # pragma: no cover
+    """out[i, j] = max_m z[i oversample + ia[m], j oversample + ib[m]] - lift[m] (compiled: ~500 disk
+    offsets over a few hundred nodes were as many whole-grid numpy maxima)."""
     out = np.full((nx, ny), -np.inf)
-    span_x, span_y = (nx - 1) * oversample + 1, (ny - 1) * oversample + 1
-    for a in range(-r, r + 1):
-        for b in range(-r, r + 1):
-            d2 = (a * fine) ** 2 + (b * fine) ** 2
-            if d2 > palm_radius_m ** 2 * (1.0 + 1e-12):
-                continue
-            lift = palm_radius_m - np.sqrt(palm_radius_m ** 2 - d2)
-            view = z[r + a:r + a + span_x:oversample, r + b:r + b + span_y:oversample]
-            np.maximum(out, view - lift, out=out)
+    for i in range(nx):
+        for j in range(ny):
+            best = -np.inf
+            for m in range(ia.shape[0]):
+                v = z[i * oversample + ia[m], j * oversample + ib[m]] - lift[m]
+                if v > best:
+                    best = v
+            out[i, j] = best
     return out
+
+
+def warm_up() -> None:
+    """Load (or compile) the kernel now, so a planner's first step does not pay for it."""
+    _highest_push(np.zeros((3, 3)), np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(1), 1, 2, 2)

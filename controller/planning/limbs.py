@@ -164,6 +164,14 @@ class RobotTerms:
         self.base_spatial = np.block([[m * np.eye(3), -m * Sc],
                                       [m * Sc, np.array(base.inertia) - m * Sc @ Sc]])
         self.total_mass = model.total_mass_kg
+        ch = self.chains
+        # the chains' constants stacked over the limbs, for the compiled kernels
+        self.stacked = (np.array([[*c.geometry.hip_m, c.geometry.hip_yaw_rad, *c.geometry.coxa_m, c.geometry.femur_m,
+                                   c.geometry.tibia_m] for c in ch]),
+                        np.array([c.place_R for c in ch]), np.array([c.place_t for c in ch]),
+                        np.array([c.local_axes for c in ch]), np.array([c.lever for c in ch]),
+                        np.array([c.mass for c in ch]), np.array([c.local_inertia for c in ch]),
+                        np.array([c.foot_t for c in ch]), np.ascontiguousarray(self.base_spatial))
 
     def kinematics(self, joints: np.ndarray) -> list[LimbKinematics]:
         """Per-limb kinematics at (N, 12) joint angles."""

@@ -40,7 +40,7 @@ from scipy.optimize import minimize
 from controller.errors import PlanningError
 from controller.planning.bezier import basis, control_points
 from controller.planning.limbs import LimbChain
-from controller.planning.lrst_kernel import ground_need, swing_figures
+from controller.planning.lrst_kernel import ground_need, path_terms, swing_figures
 
 _PEAK_GAIN = 1.0 / (basis(np.array([0.5]))[0, 3] + basis(np.array([0.5]))[0, 4])  # P3=P4 raise -> peak
 
@@ -275,7 +275,6 @@ class SwingProblem:
                  end_m: np.ndarray, duration_s: float, sample_dt_s: float, weights: LrstWeights,
                  margin_rad: float, ground: GroundProfile | None = None) -> None:
         self.chain = chain
-        self.ground = ground
         self.planar = PlanarLimb(chain)
         self.base_pos = np.asarray(base_pos_m, float)
         self.R = np.asarray(base_rot, float)
@@ -331,6 +330,29 @@ class SwingProblem:
         self._Txh, self._Tyh = np.ascontiguousarray(self._Txh), np.ascontiguousarray(self._Tyh)
         self._key: bytes | None = None
         self._val: tuple | None = None
+        self.ground = ground  # (the setter below prepares its constants for the kernel)
+
+    @property
+    def ground(self) -> GroundProfile | None:
+        """What the swing must clear (None: the paper's LRST, height over the chord only)."""
+        return self._ground
+
+    @ground.setter
+    def ground(self, ground: GroundProfile | None) -> None:
+        self._ground = ground
+        self._key = None
+        c = np.ascontiguousarray
+        if ground is None:  # the kernel skips the clearance; these only fill its arguments
+            fields = (0.0, 0.0, 1.0, np.zeros((2, 2)), 0.0, np.zeros((2, 2)), 1.0, 0.0, 0.0, 0.0, np.zeros((2, 3)))
+        else:
+            offsets = (np.tile([0.0, 0.0, ground.palm_radius_m], (2, 1)) if ground.palm_offsets_m is None
+                       else ground.palm_offsets_m)
+            fields = (float(ground.x0_m), float(ground.y0_m), float(ground.step_m), c(ground.rest_m, dtype=float),
+                      float(ground.clearance_m), c(ground.ends_xy_m, dtype=float), float(ground.ramp_m),
+                      float(ground.sunk_m[0]), float(ground.sunk_m[1]), float(ground.palm_radius_m),
+                      c(offsets, dtype=float))
+        self._path_consts = (c(self.fixed), c(self._Wf), c(self.start), c(self.end - self.start), self._dxy2, self.s,
+                             ground is not None, *fields, c(self._Th_in), self._Th_out, self._Tw, c(self._Tu))
 
     # ------------------------------------------------------------------ paths
     def default_guess(self) -> np.ndarray:
@@ -403,23 +425,9 @@ class SwingProblem:
         f_lin, f_ang, slack, Tf_lin, Tf_ang, Ts = swing_figures(
             p, self._Txh, self._Tyh, self._Tz, self._geom, *self._planar_consts, self.dt, self._bounds,
             bool(jacobian))
-        p_w = self.fixed + self._Wf.T @ x.reshape(2, 3)
-        h, u, inside = self._height(p_w[None])
-        h, u, inside = h[0], u[0], inside[0]
-        if self.ground is None:
-            clear = np.full(len(h) - 2, np.inf)
-        else:
-            need, dxy, du = self.ground.need(p_w[1:-1, :2], u[1:-1])
-            clear = p_w[1:-1, 2] - need
+        h, clear, Th, Tclear = path_terms(x, *self._path_consts, bool(jacobian))
         if not jacobian:
             return f_lin, f_ang, h, slack, clear
-        Th = np.where(inside, self._Th_in, self._Th_out)
-        if self.ground is None:
-            Tclear = np.zeros((6, len(clear)))
-        else:
-            Tw = self._Tw[..., 1:-1]
-            Tclear = (Tw[:, 2] - dxy[:, 0] * Tw[:, 0] - dxy[:, 1] * Tw[:, 1]
-                      - du * np.where(inside, self._Tu, 0.0)[:, 1:-1])
         return f_lin, f_ang, h, slack, clear, Tf_lin, Tf_ang, Th, Ts, Tclear
 
     # ------------------------------------------------------------------ the epigraph NLP

@@ -260,6 +260,57 @@ def ground_need(xy, u, x0, y0, step, rest, clearance, ends, ramp, sunk0, sunk1, 
     return need, grad, du
 
 
+@njit(cache=True, error_model="numpy")
+def path_terms(x, fixed, Wf, start, d, dxy2, s, has_ground, x0, y0, step, rest, clearance, ends, ramp, sunk0,
+               sunk1, palm_r, offsets, Th_in, Th_out, Tw, Tu, jac):  # pragma: no cover
+    """One candidate's heights above the start-end chord (N,) and ground clearances (N-2,), and with
+    ``jac`` their tangents (6, N) and (6, N-2): what :meth:`controller.planning.lrst.SwingProblem.evaluate`
+    adds to :func:`swing_figures` (numpy's per-call overhead again set its cost).
+
+    x (6,) free points; fixed (N, 3) and Wf (2, N) the path's fixed part and the free points' weights
+    (world); start, d = end - start, dxy2 = |d_xy|^2, s (N,) normalised time; the ground profile's
+    fields (has_ground False: clearance +inf); Th_in / Th_out (6, N) the height tangents where the chord
+    is interior / clamped, Tw (6, 3, N) d p_world / d x, Tu (6, N) d u / d x.
+    """
+    n = fixed.shape[0]
+    ni = n - 2
+    p_w = np.empty((n, 3))
+    u = np.empty(n)
+    inside = np.zeros(n, np.bool_)
+    h = np.empty(n)
+    for k in range(n):
+        for a in range(3):
+            p_w[k, a] = fixed[k, a] + Wf[0, k] * x[a] + Wf[1, k] * x[3 + a]
+        if dxy2 > 1e-12:
+            w = ((p_w[k, 0] - start[0]) * d[0] + (p_w[k, 1] - start[1]) * d[1]) / dxy2
+            inside[k] = w > 0.0 and w < 1.0
+            u[k] = min(max(w, 0.0), 1.0)
+        else:
+            u[k] = s[k]
+        h[k] = p_w[k, 2] - (start[2] + u[k] * d[2])
+    clear = np.full(ni, np.inf)
+    Th = np.zeros((6, n))
+    Tclear = np.zeros((6, ni))
+    if has_ground:
+        xy = np.ascontiguousarray(p_w[1:n - 1, :2])
+        need, grad, du = ground_need(xy, u[1:n - 1].copy(), x0, y0, step, rest, clearance, ends, ramp, sunk0, sunk1,
+                                     palm_r, offsets)
+        for i in range(ni):
+            clear[i] = p_w[i + 1, 2] - need[i]
+    if not jac:
+        return h, clear, Th, Tclear
+    for j in range(6):
+        for k in range(n):
+            Th[j, k] = Th_in[j, k] if inside[k] else Th_out[j, k]
+    if has_ground:
+        for j in range(6):
+            for i in range(ni):
+                k = i + 1
+                tu = Tu[j, k] if inside[k] else 0.0
+                Tclear[j, i] = Tw[j, 2, k] - grad[i, 0] * Tw[j, 0, k] - grad[i, 1] * Tw[j, 1, k] - du[i] * tu
+    return h, clear, Th, Tclear
+
+
 def warm_up() -> None:
     """Load (or compile) the kernel now, so a planner's first swing does not pay for it."""
     n = 8
@@ -270,3 +321,6 @@ def warm_up() -> None:
                   np.ones((3, 15)), 0.02, np.zeros(6), True)
     ground_need(np.zeros((3, 2)), np.linspace(0.0, 1.0, 3), 0.0, 0.0, 0.01, np.zeros((3, 3)), 0.005,
                 np.zeros((2, 2)), 0.004, 0.0, 0.0, 0.008, np.tile([0.0, 0.0, 0.008], (2, 1)))
+    path_terms(np.zeros(6), np.zeros((n, 3)), np.ones((2, n)), np.zeros(3), np.array([0.08, 0.0, 0.0]), 0.0064,
+               np.linspace(0.0, 1.0, n), True, 0.0, 0.0, 0.01, np.zeros((3, 3)), 0.005, np.zeros((2, 2)), 0.004,
+               0.0, 0.0, 0.008, np.tile([0.0, 0.0, 0.008], (2, 1)), t, t, np.zeros((6, 3, n)), t, True)

@@ -10,10 +10,11 @@ Supporting limbs keep their feet fixed in the world and the swing foot stays on 
 by IK from the integrated base pose at each instant (no drift). J^+ is damped near singularities.
 alpha is fixed, or automatic: clip((min_i w_i - w_min) / (w_max - w_min), 0, 1), w_i = sqrt(det J J^T).
 
-The instants are a coarse grid (``dt_s``, default 0.05 s): the base motion is smooth, and the inertia
-terms of the whole robot cost ~50 us per instant. The configuration at each instant depends on the base
-pose integrated so far; it is solved by fixed-point passes (pass 1 on the still-base configuration,
-pass 2 on the configuration pass 1 gives), which changes the base path by well under a micrometre here.
+The instants are a coarse grid (``dt_s``, default 0.05 s): the base motion is smooth. The configuration
+at each instant depends on the base pose integrated so far; it is solved by fixed-point passes (pass 1
+on the still-base configuration, pass 2 on the configuration pass 1 gives). Measured over 24 HubRobo
+swings on fractal terrain (up to 2.1 mm of base travel): pass 2 moves the path by up to 0.3 mm and
+0.4 deg from pass 1, a third pass by under 20 um more; two are the default.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.errors import PlanningError
 from controller.planning.geometry import quat_to_rot
 from controller.planning.limbs import RobotTerms, _skew_stack
+from controller.planning.md_kernel import md_passes
 
 
 @dataclass(frozen=True)
@@ -35,12 +38,13 @@ class AlphaRule:
     fixed: float
     w_min: float
     w_max: float
+    scale: float = 1.0  # below 1: less distribution (the planner's fallback when full MD leaves the limits)
 
     def __call__(self, min_manipulability: np.ndarray) -> np.ndarray:
         w = np.asarray(min_manipulability, dtype=float)
         if self.mode == "fixed":
-            return np.full(w.shape, float(self.fixed))
-        return np.clip((w - self.w_min) / (self.w_max - self.w_min), 0.0, 1.0)
+            return np.full(w.shape, self.scale * float(self.fixed))
+        return self.scale * np.clip((w - self.w_min) / (self.w_max - self.w_min), 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -98,8 +102,26 @@ def distribute(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np
     """The MD base motion and joint angles of one swing on the instants ``t_s``.
 
     ``feet_world_m`` (4, 3): the supporting feet (the swing row is ignored); the swing foot follows
-    ``swing_world_m`` (N, 3) with velocity ``swing_vel_world_m_s``.
+    ``swing_world_m`` (N, 3) with velocity ``swing_vel_world_m_s``. Compiled
+    (:func:`controller.planning.md_kernel.md_passes`); the same numbers as :func:`distribute_reference`.
     """
+    if alpha.mode not in ("auto", "fixed"):
+        raise PlanningError(f"alpha mode must be 'auto' or 'fixed', not {alpha.mode!r}")
+    f = lambda a, shape: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), shape))
+    n = len(t_s)
+    pos, quat, twist, a, joints = md_passes(
+        int(swing), f(t_s, (n,)), f(swing_world_m, (n, 3)), f(swing_vel_world_m_s, (n, 3)), f(feet_world_m, (4, 3)),
+        f(base_pos_m, (3,)), f(base_quat_xyzw, (4,)), alpha.mode == "auto", float(alpha.fixed), float(alpha.w_min),
+        float(alpha.w_max), float(alpha.scale), int(passes), *terms.stacked)
+    return MdResult(t_s=np.asarray(t_s, float), base_pos_m=pos, base_quat_xyzw=quat, twist=twist, alpha=a,
+                    joints_rad=joints)
+
+
+def distribute_reference(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np.ndarray,
+                         swing_vel_world_m_s: np.ndarray, feet_world_m: np.ndarray, base_pos_m: np.ndarray,
+                         base_quat_xyzw: np.ndarray, alpha: AlphaRule, passes: int = 2) -> MdResult:
+    """:func:`distribute` written as whole-array numpy over the instants: the reference the tests hold
+    the compiled one against (and the readable statement of the algebra)."""
     n = len(t_s)
     pos = np.broadcast_to(np.asarray(base_pos_m, float), (n, 3)).copy()
     quat = np.broadcast_to(np.asarray(base_quat_xyzw, float), (n, 4)).copy()

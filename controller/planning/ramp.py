@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -20,9 +20,10 @@ from controller.config import Config
 from controller.errors import PlanningError
 from controller.planning.baseline import baseline_swing
 from controller.planning.bezier import SwingCurve
+from controller.planning import foothold
 from controller.planning.foothold import resting_height_m, rest_field_m
 from controller.planning.geometry import quat_to_rot
-from controller.planning import limbs_kernel, lrst_kernel
+from controller.planning import figures_kernel, ik_kernel, limbs_kernel, lrst_kernel, md_kernel
 from controller.planning.limbs import RobotTerms
 from controller.planning.lrst import GroundProfile, LrstWeights, SwingProblem, chord_height, optimize_swing
 from controller.planning.momentum import AlphaRule, distribute
@@ -196,7 +197,10 @@ class _PlannerBase(ABC):
         self.face = lower_face_points(model.base_box_m, model.base_low_m)
         self.M = model.total_mass_kg
         self.g = np.asarray(params.gravity_m_s2, float)
+        self._ik_consts = ik_kernel.limb_constants([model.limb_geometry[model.limb_index(l)] for l in LIMBS])
         limbs_kernel.warm_up()  # compiled kernels load now, not on the first step's deadline
+        ik_kernel.warm_up()
+        figures_kernel.warm_up()
 
     # ------------------------------------------------------------------ the step
     def plan(self, start: StanceState, limb: str) -> StepPlan:
@@ -281,17 +285,23 @@ class _PlannerBase(ABC):
     def _ik_all(self, pos: np.ndarray, R: np.ndarray, feet_world: np.ndarray, swing: tuple[int, np.ndarray] | None,
                 what: str) -> np.ndarray:
         """(K, 12) joints keeping the feet at their world points (the swing foot on its path)."""
-        out = np.empty((len(pos), 12))
-        for j, l in enumerate(LIMBS):
-            target = swing[1] if swing is not None and swing[0] == j else np.broadcast_to(feet_world[j], pos.shape)
-            local = np.einsum("kba,kb->ka", R, target - pos)
-            ang, ok = self.model.limb_ik_batch(l, local, self.p.joint_margin_rad)
-            if not ok.all():
-                k = int(np.flatnonzero(~ok)[0])
-                raise PlanningError(f"{l}: {what} leaves the joint limits (margin "
-                                    f"{math.degrees(self.p.joint_margin_rad):.1f} deg) at sample {k} of {len(pos)}, "
-                                    f"foot at {np.round(local[k], 4).tolist()} m in the base frame")
-            out[:, 3 * j:3 * j + 3] = ang
+        K = len(pos)
+        targets = np.empty((4, K, 3))
+        targets[:] = np.asarray(feet_world, float)[:, None, :]
+        if swing is not None:
+            targets[swing[0]] = swing[1]
+        out = np.empty((K, 12))
+        ok = np.empty((4, K), bool)
+        R = np.ascontiguousarray(np.broadcast_to(R, (K, 3, 3)), dtype=float)
+        pos = np.ascontiguousarray(pos, dtype=float)
+        ik_kernel.stance_ik(R, pos, targets, *self._ik_consts, self.p.joint_margin_rad, out, ok)
+        if not ok.all():
+            j = int(np.flatnonzero(~ok.all(axis=1))[0])
+            k = int(np.flatnonzero(~ok[j])[0])
+            local = (targets[j, k] - pos[k]) @ R[k]
+            raise PlanningError(f"{LIMBS[j]}: {what} leaves the joint limits (margin "
+                                f"{math.degrees(self.p.joint_margin_rad):.1f} deg) at sample {k} of {K}, "
+                                f"foot at {np.round(local, 4).tolist()} m in the base frame")
         return out
 
     def _figures(self, swing: Trajectory, bm: Trajectory, feet: np.ndarray, new_feet: np.ndarray, i: int
@@ -305,29 +315,44 @@ class _PlannerBase(ABC):
         for traj, fixed_feet, grasping in ((swing, feet, np.arange(4) != i), (bm, new_feet, np.ones(4, bool))):
             K = len(traj.joints_rad)
             idx = np.unique(np.concatenate([np.arange(0, K, step), [K - 1]]))
-            tt = idx * traj.dt_s
-            q = traj.joints_rad[idx]
-            pos, quat = traj.base_pos_m[idx], traj.base_quat_xyzw[idx]
-            R = quat_to_rot(quat)
-            kins = self.terms.kinematics(q)
-            H_b = self.terms.base_inertia(kins)
-            com_b = self.terms.com_base(kins)
-            qd = np.gradient(q, tt, axis=0)
-            v_w = np.gradient(pos, tt, axis=0)
-            omega = np.zeros((len(tt), 3))
-            omega[1:-1] = _rot_log_batch(np.einsum("nba,nbc->nac", R[:-2], R[2:])) / (tt[2:] - tt[:-2])[:, None]
-            twist = np.concatenate([np.einsum("nba,nb->na", R, v_w), omega], axis=1)
-            L = np.einsum("nab,nb->na", H_b, twist)
-            for j, ch in enumerate(self.terms.chains):
-                L += np.einsum("nab,nb->na", ch.coupling(kins[j]), qd[:, 3 * j:3 * j + 3])
-            lin_w = np.einsum("nab,nb->na", R, L[:, :3])
-            ang_w = np.einsum("nab,nb->na", R, L[:, 3:] - _cross_rows(com_b, L[:, :3]))
-            dlin = np.gradient(lin_w, tt, axis=0)
-            dang = np.gradient(ang_w, tt, axis=0)
-            rates_out.append((float(np.linalg.norm(dlin, axis=1).max()), float(np.linalg.norm(dang, axis=1).max())))
-            com_w = pos + np.einsum("nab,nb->na", R, com_b)
+            dlin, dang, com_w = phase_rates(self.terms, traj.joints_rad[idx], traj.base_pos_m[idx],
+                                            traj.base_quat_xyzw[idx], idx * traj.dt_s)
+            rates_out.append((float(np.sqrt((dlin * dlin).sum(axis=1)).max()),
+                              float(np.sqrt((dang * dang).sum(axis=1)).max())))
             margins.append(gia_margins(fixed_feet, grasping, com_w, dlin / self.M, self.g, self.M, p.holding_force_n))
         return rates_out[0][0], rates_out[0][1], float(min(m.min() for m in margins))
+
+
+def phase_rates(terms: RobotTerms, joints_rad: np.ndarray, base_pos_m: np.ndarray, base_quat_xyzw: np.ndarray,
+                t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """dL_lin/dt (K, 3; N), dL_ang/dt about the CoM (K, 3; N m) and the CoM (K, 3; m), world axes, of a
+    planned motion sampled at times t_s (compiled: :func:`controller.planning.figures_kernel.momentum_rates`;
+    the same numbers as :func:`phase_rates_reference`)."""
+    c = lambda a: np.ascontiguousarray(a, dtype=float)
+    return figures_kernel.momentum_rates(c(joints_rad), c(base_pos_m), c(base_quat_xyzw), c(t_s), *terms.stacked[1:],
+                                         float(terms.base_mass), c(terms.base_lever), float(terms.total_mass))
+
+
+def phase_rates_reference(terms: RobotTerms, joints_rad: np.ndarray, base_pos_m: np.ndarray,
+                          base_quat_xyzw: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`phase_rates` as whole-array numpy (the tests' reference, and the algebra in plain view)."""
+    tt, q, pos = t_s, joints_rad, base_pos_m
+    R = quat_to_rot(base_quat_xyzw)
+    kins = terms.kinematics(q)
+    H_b = terms.base_inertia(kins)
+    com_b = terms.com_base(kins)
+    qd = np.gradient(q, tt, axis=0)
+    v_w = np.gradient(pos, tt, axis=0)
+    omega = np.zeros((len(tt), 3))
+    omega[1:-1] = _rot_log_batch(np.einsum("nba,nbc->nac", R[:-2], R[2:])) / (tt[2:] - tt[:-2])[:, None]
+    twist = np.concatenate([np.einsum("nba,nb->na", R, v_w), omega], axis=1)
+    L = np.einsum("nab,nb->na", H_b, twist)
+    for j, ch in enumerate(terms.chains):
+        L += np.einsum("nab,nb->na", ch.coupling(kins[j]), qd[:, 3 * j:3 * j + 3])
+    lin_w = np.einsum("nab,nb->na", R, L[:, :3])
+    ang_w = np.einsum("nab,nb->na", R, L[:, 3:] - _cross_rows(com_b, L[:, :3]))
+    com_w = pos + np.einsum("nab,nb->na", R, com_b)
+    return np.gradient(lin_w, tt, axis=0), np.gradient(ang_w, tt, axis=0), com_w
 
 
 _GROUND_STEP_M = 0.0025  # grid of the palm-rest heights a swing must clear (half the terrain's 5 mm)
@@ -348,6 +373,8 @@ class RampPlanner(_PlannerBase):
         self.alpha = AlphaRule(params.alpha_mode, params.alpha_fixed, params.w_min, params.w_max)
         self._warm: dict[int, np.ndarray] = {}
         lrst_kernel.warm_up()
+        foothold.warm_up()
+        md_kernel.warm_up()
 
     def _ground(self, start_m: np.ndarray, end_m: np.ndarray, palm_offsets_m: np.ndarray) -> GroundProfile | None:
         """What the swing from ``start_m`` to ``end_m`` must clear: where the palm would rest on the terrain
@@ -398,26 +425,11 @@ class RampPlanner(_PlannerBase):
                     raise
                 # less distribution keeps the limbs nearer their stance; the last try is alpha = 0
                 scale = 0.5 ** (attempt + 1) if attempt < 2 else 0.0
-                rule = AlphaRule("fixed", 0.0, p.w_min, p.w_max) if scale == 0.0 else _Scaled(self.alpha, scale)
+                rule = replace(self.alpha, scale=scale)
         pos[0], quat[0] = start.base_pos_m, start.base_quat_xyzw
         joints[0] = start.joints_rad
         alpha = np.interp(t, t_md, md.alpha)
         return _Swing(joints=joints, base_pos=pos, base_quat=quat, path=path, alpha=alpha, lrst_time_s=res.time_s)
-
-
-@dataclass(frozen=True)
-class _Scaled:
-    """An alpha rule scaled down (the fallback when full distribution leaves the joint limits)."""
-
-    rule: AlphaRule
-    scale: float
-    w_min: float = field(init=False)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "w_min", self.rule.w_min)
-
-    def __call__(self, w: np.ndarray) -> np.ndarray:
-        return self.scale * self.rule(w)
 
 
 class BaselinePlanner(_PlannerBase):

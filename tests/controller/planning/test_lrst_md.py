@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from controller.planning.baseline import baseline_swing
+from controller.planning.geometry import quat_to_rot
 from controller.planning.limbs import RobotTerms
 from controller.planning.lrst import GroundProfile, LrstWeights, SwingProblem, optimize_swing, swing_rates
-from controller.planning.momentum import AlphaRule, distribute
+from controller.planning.momentum import AlphaRule, distribute, distribute_reference
 from controller.planning.bezier import SwingCurve
 
 MARGIN = np.radians(2.0)
@@ -128,6 +129,32 @@ def test_momentum_distribution_lowers_the_total_momentum_of_a_swing(model, terms
         got = model.feet_in_world(q)
         np.testing.assert_allclose(np.delete(got, i, 0), np.delete(feet_w, i, 0), atol=1e-9)
         np.testing.assert_allclose(got[i], curve.position(t[k:k + 1])[0], atol=1e-9)
+
+
+@pytest.mark.parametrize("rule", [AlphaRule("auto", 0.3, 1.2e-3, 2.5e-3), AlphaRule("fixed", 0.3, 1.2e-3, 2.5e-3),
+                                  AlphaRule("auto", 0.3, 1.2e-3, 2.5e-3, scale=0.25)])
+def test_compiled_momentum_distribution_equals_the_numpy_statement_of_it(terms, stance, rule):
+    """Base path, twists, alpha and joints of the compiled MD agree with the whole-array numpy version,
+    on a tilted, offset base (both passes, every branch of the alpha rule)."""
+    feet_b, _ = stance
+    i = 2
+    curve = SwingCurve(optimize_swing(_problem(terms, feet_b, i)).points_m, 1.75)
+    t = np.linspace(0, 1.75, 36)
+    ang = 0.2
+    quat0 = np.array([np.sin(ang / 2) / np.sqrt(2), np.sin(ang / 2) / np.sqrt(2), 0.0, np.cos(ang / 2)])
+    pos0 = np.array([0.01, -0.02, 0.03])
+    R0 = quat_to_rot(quat0)
+    feet_w = pos0 + feet_b @ R0.T
+    path_w = pos0 + curve.position(t) @ R0.T
+    vel_w = curve.velocity(t) @ R0.T
+    got = distribute(terms, i, t, path_w, vel_w, feet_w, pos0, quat0, rule)
+    ref = distribute_reference(terms, i, t, path_w, vel_w, feet_w, pos0, quat0, rule)
+    assert np.abs(ref.base_pos_m - pos0).max() > 1e-4  # the base really moves
+    np.testing.assert_allclose(got.base_pos_m, ref.base_pos_m, atol=1e-12)
+    np.testing.assert_allclose(got.base_quat_xyzw, ref.base_quat_xyzw, atol=1e-12)
+    np.testing.assert_allclose(got.twist, ref.twist, atol=1e-12)
+    np.testing.assert_allclose(got.alpha, ref.alpha, atol=1e-12)
+    np.testing.assert_allclose(got.joints_rad, ref.joints_rad, atol=1e-10)
 
 
 def test_automatic_alpha_falls_to_zero_as_a_leg_stretches(model):

@@ -109,6 +109,20 @@ def test_batched_rotation_log_equals_the_reference():
     np.testing.assert_allclose(_rot_log_batch(R), np.array([rot_log(r) for r in R]), atol=1e-12)
 
 
+def test_compiled_phase_momentum_rates_equal_the_numpy_statement_of_them(model, plans):
+    """The planned swing's momentum rates and CoM, on an uneven grid with a moving, turning base."""
+    from controller.planning.limbs import RobotTerms
+    from controller.planning.ramp import phase_rates, phase_rates_reference
+
+    terms = RobotTerms(model)
+    sw = plans["ramp"][1].swing
+    idx = np.unique(np.concatenate([np.arange(0, len(sw.joints_rad), 10), [len(sw.joints_rad) - 1]]))
+    args = (sw.joints_rad[idx], sw.base_pos_m[idx], sw.base_quat_xyzw[idx], idx * sw.dt_s)
+    assert np.ptp(sw.base_quat_xyzw[idx], axis=0).max() > 1e-4  # the base turns during RAMP's swing
+    for got, ref in zip(phase_rates(terms, *args), phase_rates_reference(terms, *args)):
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+
+
 def test_on_rough_ground_rams_swing_clears_the_terrain_where_the_baselines_cuts_into_it(model):
     """A Hurst 0.3 fractal terrain (sim's generator, the walk's world): at every control-rate sample of
     the first swing, RAMP's palm is above where it would rest on the terrain, by the configured 5 mm

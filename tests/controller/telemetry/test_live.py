@@ -462,3 +462,29 @@ def test_an_event_that_cannot_cross_to_the_telemetry_process_is_one_warning_and_
     assert stats.rows_logged >= 20 and stats.rows_logged + stats.rows_dropped == 40 and stats.rows_dropped > 0
     rows, _, _ = temporal_rows(path)  # a complete file with what was logged
     assert rows["/joints/lf_yaw"] == stats.rows_logged
+
+
+def test_a_plan_crosses_to_the_telemetry_process_without_its_joint_setpoints(model):
+    """The logger reads a plan's swing path, plane, figures and planned base pose; the joint angles and
+    rates at the control rate (most of a plan's bytes) stay in the loop's process."""
+    import pickle
+
+    from controller.telemetry.live import _for_logging
+    from controller.telemetry.ring import Event
+
+    from controller.planning.step import StanceState
+
+    joints = model.ik(model.nominal_feet_base(0.14, 0.14, 0.11))
+    plan = AlphaPlanner(DT).plan(StanceState(np.zeros(3), np.array([0, 0, 0, 1.0]), joints, np.zeros((4, 3))), "lh")
+    sent = _for_logging(Event(3, 0.5, "plan", plan)).payload
+    for traj, orig in ((sent.swing, plan.swing), (sent.base_move, plan.base_move)):
+        assert traj.joints_rad.size == 0 and traj.joint_vel_rad_s.size == 0
+        assert traj.duration_s == orig.duration_s and traj.dt_s == orig.dt_s
+        np.testing.assert_array_equal(traj.base_pos_m, orig.base_pos_m)
+        np.testing.assert_array_equal(traj.base_quat_xyzw, orig.base_quat_xyzw)
+    np.testing.assert_array_equal(sent.swing_path_world_m, plan.swing_path_world_m)
+    np.testing.assert_array_equal(sent.figures.alpha, plan.figures.alpha)
+    assert sent.plane_normal is plan.plane_normal and sent.foothold_world_m is plan.foothold_world_m
+    assert len(pickle.dumps(sent)) < 0.5 * len(pickle.dumps(plan))
+    other = Event(3, 0.5, "monitor", "x")
+    assert _for_logging(other) is other
