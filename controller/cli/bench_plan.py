@@ -45,6 +45,25 @@ def _terrain(cfg: Any, seed: int):
     return fractal_heightmap(t.size_m, t.resolution_m, t.sigma_m, t.hurst, seed), "sim.fractal"
 
 
+def machine_probe_s() -> float:
+    """Median time of a fixed interpreter-bound workload (the planner's own overhead is interpreter-bound):
+    on a shared host whose speed drifts, plan times of two runs compare only alongside this."""
+    import time
+
+    def work() -> float:
+        acc = 0.0
+        for k in range(100_000):
+            acc += (k % 7) * 0.5
+        return acc
+
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        work()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
 def run(args: argparse.Namespace) -> int:
     from controller.planning.ramp import BaselinePlanner, PlannerParams, RampPlanner, initial_stance, next_limb
     from controller.robot.model import RobotModel
@@ -58,7 +77,9 @@ def run(args: argparse.Namespace) -> int:
     steps: list[dict[str, Any]] = []
     lrst_times: list[list[float]] = []
     plan_times: list[list[float]] = []
+    probes: list[float] = []
     for rep in range(max(1, args.repeat)):
+        probes.append(machine_probe_s())
         ramp, base = RampPlanner(model, terrain, params), BaselinePlanner(model, terrain, params)
         start, limb = start0, None
         lrst_times.append([])
@@ -86,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
         "plan_time_median_s": float(np.median(plan_times)), "plan_time_max_s": float(np.max(plan_times)),
         "plan_time_median_per_repeat_s": [float(np.median(t)) for t in plan_times],
         "lrst_time_median_per_repeat_s": [float(np.median(t)) for t in lrst_times],
+        "machine_probe_s": float(np.median(probes)), "machine_probe_per_repeat_s": probes,
         "peak_dlin_ratio": float(col("dlin_ramp_n").max() / col("dlin_baseline_n").max()),
         "peak_dang_ratio": float(col("dang_ramp_nm").max() / col("dang_baseline_nm").max()),
         "max_dlin_ramp_n": float(col("dlin_ramp_n").max()), "max_dlin_baseline_n": float(col("dlin_baseline_n").max()),
@@ -110,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         lines.append(f"over {r['repeats']} repeats (times above: the first): LRST time median "
                      f"{r['lrst_time_median_s'] * 1e3:.1f} ms, max {r['lrst_time_max_s'] * 1e3:.1f} ms; "
                      f"step plan median {r['plan_time_median_s'] * 1e3:.1f} ms, max {r['plan_time_max_s'] * 1e3:.1f} ms "
-                     f"(per repeat: {per} ms)")
+                     f"(per repeat: {per} ms); machine probe {r['machine_probe_s'] * 1e3:.2f} ms (compare runs by it)")
         lines.append(f"peak dL_lin/dt RAMP/baseline {r['peak_dlin_ratio']:.3f}, dL_ang/dt {r['peak_dang_ratio']:.3f}; "
                      f"lowest swing height {r['swing_height_m'] * 1e3:.1f} mm; min GIA margin {r['min_gia_margin']:.3f} "
                      f"(baseline {r['min_gia_margin_baseline']:.3f}) m/s^2")

@@ -103,6 +103,43 @@ def momentum_rates(joints, pos, quat, t, place_R, place_t, axes, lever, mass, in
     return _gradient(lin_w, t), _gradient(ang_w, t), com_w
 
 
+@njit(cache=True)
+def gia_margins(feet, grasping, com, com_acc, gravity, mass, holding_force):  # pragma: no cover
+    """:func:`controller.stability.gia_margin` at N instants: feet (4, 3) and the grasping limbs' indices
+    (int array, in order) fixed; com and its acceleration (N, 3). NaN in, NaN out (as numpy's minimum)."""
+    m = grasping.shape[0]
+    n = com.shape[0]
+    if m < 2:
+        return np.zeros(n)
+    out = np.full(n, np.inf)
+    for e in range(m):
+        a, b = grasping[e], grasping[(e + 1) % m]
+        if m == 2 and e == 1:
+            a, b = grasping[1], grasping[0]
+        # the other grasps' holding forces (straight down into the ground) about the edge a-b
+        moment = 0.0
+        for jj in range(m):
+            j = grasping[jj]
+            if j == a or j == b:
+                continue
+            u0, u1 = feet[b, 0] - feet[j, 0], feet[b, 1] - feet[j, 1]
+            v0, v1 = feet[a, 0] - feet[j, 0], feet[a, 1] - feet[j, 1]
+            moment += -holding_force * (u0 * v1 - u1 * v0)
+        for k in range(n):
+            p0, p1, p2 = com[k, 0] - feet[a, 0], com[k, 1] - feet[a, 1], com[k, 2] - feet[a, 2]
+            q0, q1, q2 = com[k, 0] - feet[b, 0], com[k, 1] - feet[b, 1], com[k, 2] - feet[b, 2]
+            n0, n1, n2 = p1 * q2 - p2 * q1, p2 * q0 - p0 * q2, p0 * q1 - p1 * q0
+            nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            if nn < 1e-15:
+                val = 0.0
+            else:
+                g0, g1, g2 = gravity[0] - com_acc[k, 0], gravity[1] - com_acc[k, 1], gravity[2] - com_acc[k, 2]
+                val = abs(moment / (mass * nn)) - (g0 * n0 + g1 * n1 + g2 * n2) / nn
+            if val < out[k] or val != val:
+                out[k] = val
+    return out
+
+
 def warm_up() -> None:
     """Load (or compile) the kernel now, so a planner's first step does not pay for it."""
     K = 3
@@ -111,3 +148,4 @@ def warm_up() -> None:
     momentum_rates(np.zeros((K, 12)), np.zeros((K, 3)), quat, np.array([0.0, 0.02, 0.03]), eye, np.zeros((4, 3, 3)),
                    eye[:, 0].copy(), np.zeros((4, 3, 3)), np.ones((4, 3)), eye.copy(), np.zeros((4, 3)), np.eye(6), 1.0,
                    np.zeros(3), 5.0)
+    gia_margins(np.eye(4)[:, :3].copy(), np.arange(4), np.zeros((K, 3)) + 0.1, np.zeros((K, 3)), np.zeros(3), 1.0, 0.9)

@@ -82,14 +82,36 @@ def _to_base(R, pos, target):  # pragma: no cover
 
 
 @njit(cache=True)
-def _damped_pinv(J, w, w_threshold):  # pragma: no cover
-    """J^T (J J^T + l^2 I)^-1 of one 3x3 Jacobian, l growing from 0 as w drops below the threshold."""
+def _det3(J):  # pragma: no cover
+    return (J[0, 0] * (J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1]) - J[0, 1] * (J[1, 0] * J[2, 2] - J[1, 2] * J[2, 0])
+            + J[0, 2] * (J[1, 0] * J[2, 1] - J[1, 1] * J[2, 0]))
+
+
+@njit(cache=True)
+def _damped_pinv(J, w, w_threshold, out):  # pragma: no cover
+    """out = J^T (J J^T + l^2 I)^-1 of one 3x3 Jacobian, l growing from 0 as w drops below the threshold
+    (written out: LAPACK's per-call cost on 3x3 matrices was most of this kernel's time)."""
     k = min(max(1.0 - w / w_threshold, 0.0), 1.0)
-    A = J @ J.T
     lam2 = (DAMPING_M * k) ** 2
+    A = np.empty((3, 3))
     for a in range(3):
+        for b in range(3):
+            A[a, b] = J[a, 0] * J[b, 0] + J[a, 1] * J[b, 1] + J[a, 2] * J[b, 2]
         A[a, a] += lam2
-    return J.T @ np.linalg.inv(A)
+    inv = np.empty((3, 3))  # adjugate / determinant (A is symmetric positive definite here)
+    inv[0, 0] = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    inv[0, 1] = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+    inv[0, 2] = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    inv[1, 0] = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    inv[1, 1] = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    inv[1, 2] = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+    inv[2, 0] = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    inv[2, 1] = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    inv[2, 2] = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    det = A[0, 0] * inv[0, 0] + A[0, 1] * inv[1, 0] + A[0, 2] * inv[2, 0]
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = (J[0, a] * inv[0, b] + J[1, a] * inv[1, b] + J[2, a] * inv[2, b]) / det
 
 
 @njit(cache=True)
@@ -155,7 +177,7 @@ def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_mi
     Hbm = np.empty((4, n, 6, 3))
     foot = np.empty((4, n, 3))
     w = np.empty((n, 4))
-    Jb = np.zeros((3, 6))
+    P = np.empty((3, 3))
     for _ in range(passes):
         R = _rotations(quat)
         H_b = np.empty((n, 6, 6))
@@ -172,7 +194,7 @@ def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_mi
             J[i], Hbm[i], foot[i] = J_i, Hbm_i, f_i
             for k in range(n):
                 H_b[k] += Hb_i[k]
-                w[k, i] = abs(np.linalg.det(J_i[k]))
+                w[k, i] = abs(_det3(J_i[k]))
         for k in range(n):
             wm = min(min(w[k, 0], w[k, 1]), min(w[k, 2], w[k, 3]))
             a_k = min(max((wm - w_min) / (w_max - w_min), 0.0), 1.0) if auto else fixed
@@ -181,17 +203,28 @@ def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_mi
             for i in range(4):
                 if i == swing:
                     continue
-                f = foot[i, k]
-                Jb[0, 0], Jb[1, 1], Jb[2, 2] = 1.0, 1.0, 1.0
-                Jb[0, 4], Jb[0, 5] = f[2], -f[1]  # -[foot]x
-                Jb[1, 3], Jb[1, 5] = -f[2], f[0]
-                Jb[2, 3], Jb[2, 4] = f[1], -f[0]
-                A -= Hbm[i, k].copy() @ (_damped_pinv(J[i, k].copy(), w[k, i], w_min) @ Jb)
+                # A -= H_bm,i J_m,i^+ J_b,i, J_b,i = [I, -[foot]x]: the support's share of the base motion
+                _damped_pinv(J[i, k], w[k, i], w_min, P)
+                for r in range(6):
+                    h0 = Hbm[i, k, r, 0] * P[0, 0] + Hbm[i, k, r, 1] * P[1, 0] + Hbm[i, k, r, 2] * P[2, 0]
+                    h1 = Hbm[i, k, r, 0] * P[0, 1] + Hbm[i, k, r, 1] * P[1, 1] + Hbm[i, k, r, 2] * P[2, 1]
+                    h2 = Hbm[i, k, r, 0] * P[0, 2] + Hbm[i, k, r, 1] * P[1, 2] + Hbm[i, k, r, 2] * P[2, 2]
+                    f0, f1, f2 = foot[i, k, 0], foot[i, k, 1], foot[i, k, 2]
+                    A[r, 0] -= h0
+                    A[r, 1] -= h1
+                    A[r, 2] -= h2
+                    A[r, 3] -= -h1 * f2 + h2 * f1
+                    A[r, 4] -= h0 * f2 - h2 * f0
+                    A[r, 5] -= -h0 * f1 + h1 * f0
             v_sw = np.empty(3)
             for a in range(3):
                 v_sw[a] = R[k, 0, a] * swing_v[k, 0] + R[k, 1, a] * swing_v[k, 1] + R[k, 2, a] * swing_v[k, 2]
-            rates = _damped_pinv(J[swing, k].copy(), w[k, swing], w_min) @ v_sw
-            L_sw = Hbm[swing, k].copy() @ rates
+            _damped_pinv(J[swing, k], w[k, swing], w_min, P)
+            L_sw = np.zeros(6)
+            for a in range(3):
+                rate = P[a, 0] * v_sw[0] + P[a, 1] * v_sw[1] + P[a, 2] * v_sw[2]
+                for r in range(6):
+                    L_sw[r] += Hbm[swing, k, r, a] * rate
             tw = np.linalg.solve(A, L_sw)
             for a in range(6):
                 twist[k, a] = -alpha[k] * tw[a]

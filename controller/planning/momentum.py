@@ -107,7 +107,8 @@ def distribute(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np
     """
     if alpha.mode not in ("auto", "fixed"):
         raise PlanningError(f"alpha mode must be 'auto' or 'fixed', not {alpha.mode!r}")
-    f = lambda a, shape: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), shape))
+    # fresh writeable arrays: a read-only view (what broadcast_to gives) is another type to the kernel
+    f = lambda a, shape: np.array(np.broadcast_to(np.asarray(a, dtype=float), shape))
     n = len(t_s)
     pos, quat, twist, a, joints = md_passes(
         int(swing), f(t_s, (n,)), f(swing_world_m, (n, 3)), f(swing_vel_world_m_s, (n, 3)), f(feet_world_m, (4, 3)),

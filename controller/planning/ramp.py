@@ -146,29 +146,14 @@ def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def gia_margins(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com_acc_m_s2: np.ndarray,
                 gravity_m_s2: np.ndarray, mass_kg: float, holding_force_n: float) -> np.ndarray:
-    """:func:`controller.stability.gia_margin` for many instants at once (same definition; tested equal).
+    """:func:`controller.stability.gia_margin` for many instants at once (same definition; tested equal;
+    compiled: :func:`controller.planning.figures_kernel.gia_margins`).
 
     feet (4, 3) and grasping (4,) fixed; com and its acceleration (N, 3).
     """
-    idx = np.flatnonzero(grasping)
-    n = len(com_m)
-    if idx.size < 2:
-        return np.zeros(n)
-    a_gi = np.asarray(gravity_m_s2, float) - com_acc_m_s2
-    hold = holding_force_n * np.array([0.0, 0.0, -1.0])
-    out = np.full(n, np.inf)
-    for k in range(idx.size):
-        a, b = idx[k], idx[(k + 1) % idx.size]
-        if idx.size == 2 and k == 1:
-            a, b = idx[1], idx[0]
-        nv = _cross_rows(com_m - feet_m[a], com_m - feet_m[b])
-        nn = np.sqrt(np.einsum("na,na->n", nv, nv))
-        moment = sum(float(hold @ _cross_rows(feet_m[b] - feet_m[j], feet_m[a] - feet_m[j]))
-                     for j in idx if j != a and j != b)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            m = np.abs(moment / (mass_kg * nn)) - np.einsum("na,na->n", a_gi, nv) / nn
-        out = np.minimum(out, np.where(nn < 1e-15, 0.0, m))
-    return out
+    c = lambda a: np.array(a, dtype=float)  # writeable, contiguous: one kernel signature
+    return figures_kernel.gia_margins(c(feet_m), np.flatnonzero(grasping).astype(np.int64), c(com_m), c(com_acc_m_s2),
+                                      c(gravity_m_s2), float(mass_kg), float(holding_force_n))
 
 
 @dataclass
@@ -292,8 +277,8 @@ class _PlannerBase(ABC):
             targets[swing[0]] = swing[1]
         out = np.empty((K, 12))
         ok = np.empty((4, K), bool)
-        R = np.ascontiguousarray(np.broadcast_to(R, (K, 3, 3)), dtype=float)
-        pos = np.ascontiguousarray(pos, dtype=float)
+        R = np.array(np.broadcast_to(R, (K, 3, 3)), dtype=float)  # writeable: read-only is another kernel type
+        pos = np.array(pos, dtype=float)
         ik_kernel.stance_ik(R, pos, targets, *self._ik_consts, self.p.joint_margin_rad, out, ok)
         if not ok.all():
             j = int(np.flatnonzero(~ok.all(axis=1))[0])
