@@ -123,7 +123,7 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``).
 
     ``max_s`` caps the walk's sim time (tests walk a few seconds of it)."""
-    from controller.cli.sim_cmd import check_sim_args, truth_summary
+    from controller.cli.sim_cmd import check_sim_args, telemetry_maker, truth_summary
     from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
     from controller.planning.ramp import stance_from_joints
@@ -159,7 +159,9 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
             result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, rig.sim.terrain, rate),
                               steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=cycle,
                               max_s=max_s or walk_time_limit_s(cfg, steps),
-                              progress=not args.quiet)
+                              progress=not args.quiet, make_telemetry=telemetry_maker(args, cfg),
+                              telemetry_context={"terrain": rig.sim.terrain, "truth": rig.sim.truth,
+                                                 "mass_kg": model.total_mass_kg})
         finally:
             backend.close()
         rig.check_alive()

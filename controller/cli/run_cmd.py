@@ -45,6 +45,21 @@ def start_frame_stance(model: Any, joints_rad: np.ndarray):
     return stance_from_joints(model, joints_rad, base, np.array([0.0, 0.0, 0.0, 1.0]))
 
 
+def telemetry_maker(args: argparse.Namespace, cfg: Any, terrain: Any):
+    """What run_walk calls to start the run's telemetry (None when --rerun is off). A robot has no
+    ground truth: the recording shows commands, encoders, IMU, the monitor, plans and the loop, and the
+    base where the plan puts it."""
+    if getattr(args, "rerun", "off") == "off":
+        return None
+    from controller.cli.telemetry_args import telemetry_from_args
+
+    def make(*, controller, loop):
+        return telemetry_from_args(args, controller=controller, loop=loop, terrain=terrain, truth=None, cfg=cfg,
+                                   announce=lambda text: print(text, file=sys.stderr, flush=True))
+
+    return make
+
+
 def run(args: argparse.Namespace) -> int:
     from controller.cli.sim_cmd import check_sim_args
     from controller.cli.walk import planner_factory, run_walk, walk_summary
@@ -72,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
             terrain = HeightMap.flat(4.0, 0.01, height_m=ground)
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate),
                           steps=4 * args.cycles, rate_hz=rate, paced=True, realtime_os=not args.no_rt,
-                          progress=not args.json, torque_off_when_stopped=args.torque_off_on_exit)
+                          progress=not args.json, torque_off_when_stopped=args.torque_off_on_exit,
+                          make_telemetry=telemetry_maker(args, cfg, terrain))
     finally:
         backend.close()
     summary = walk_summary(result, args.planner)

@@ -399,9 +399,9 @@ class RampPlanner(_PlannerBase):
         for attempt in range(4):
             md = distribute(self.terms, i, t_md, curve.position(t_md), curve.velocity(t_md), feet,
                             start.base_pos_m, start.base_quat_xyzw, rule)
-            pos = CubicSpline(t_md, md.base_pos_m, bc_type="clamped")(t)
-            qs = CubicSpline(t_md, md.base_quat_xyzw, bc_type="clamped")(t)
-            quat = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+            pose = CubicSpline(t_md, np.concatenate([md.base_pos_m, md.base_quat_xyzw], axis=1), bc_type="clamped")(t)
+            pos = np.ascontiguousarray(pose[:, :3])
+            quat = pose[:, 3:] / np.linalg.norm(pose[:, 3:], axis=1, keepdims=True)
             try:
                 joints = self._ik_all(pos, quat_to_rot(quat), feet, (i, path), "the swing")
                 break

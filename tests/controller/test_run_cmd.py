@@ -36,3 +36,37 @@ def test_the_walks_world_frame_is_the_start_up_pose(model):
     np.testing.assert_allclose(stance.base_quat_xyzw, [0, 0, 0, 1])
     assert stance.feet_world_m[:, 2].mean() == pytest.approx(0.0, abs=1e-12)
     assert stance.base_pos_m[2] == pytest.approx(0.11)
+
+
+def test_run_records_telemetry_without_ground_truth(tmp_path, model):
+    """On a robot there is no ground truth: `run --rerun save` records commands, encoders, the gait and
+    the loop, and the contact-force series stays empty instead of failing."""
+    import argparse
+
+    from rerun.chunk import RrdReader
+
+    from controller.cli.run_cmd import telemetry_maker
+    from controller.cli.walk import run_walk
+    from controller.config import load_config
+    from controller.terrain import HeightMap
+    from tests.controller.runtime.fakes import FakeBackend, FakePlanner
+
+    cfg = load_config()
+    rate = cfg.loop.rate_hz
+    path = tmp_path / "robot.rrd"
+    args = argparse.Namespace(rerun="save", rerun_path=path, rerun_url=None, rerun_bind="127.0.0.1", rerun_hz=100.0)
+    joints = model.ik(model.nominal_feet_base(cfg.stance.foot_x_m, cfg.stance.foot_y_m, cfg.stance.height_m))
+    backend = FakeBackend(joints, 1.0 / rate)
+    initial = start_frame_stance(model, joints)
+    make = telemetry_maker(args, cfg, HeightMap.flat(1.0, 0.01))
+    result = run_walk(cfg, backend, initial, lambda: FakePlanner(1.0 / rate), steps=1, rate_hz=rate, paced=False,
+                      progress=False, make_telemetry=make, max_s=2.0)
+    assert result.telemetry["rows_logged"] > 50 and result.telemetry["rows_dropped"] == 0
+    rows = {}
+    for c in RrdReader(path).stream().to_chunks():
+        if not c.is_static:
+            rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
+    assert any(e.startswith("/joints/") for e in rows)
+    assert rows.get("/gait/phase", 0) > 50 and rows.get("/loop/timing_s", 0) > 50
+    assert rows.get("/contact/max_force_n", 0) == 0  # no truth on a robot: nothing invented
+    assert telemetry_maker(argparse.Namespace(rerun="off"), cfg, None) is None

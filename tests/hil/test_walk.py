@@ -44,3 +44,20 @@ def test_can_walk_stands_and_swings(can_cfg):
     assert not any(f["fatal"] for f in s["hil"]["device_faults_seen"])
     assert s["detachments"] == []
     _limits_kept(s)
+
+
+def test_a_hil_walk_records_telemetry_like_sim(dxl_cfg, tmp_path):
+    """`hil --rerun save`: the same recording as sim's, ground truth from the emulated world included."""
+    from rerun.chunk import RrdReader
+
+    args = walk_args()
+    args.rerun, args.rerun_path, args.rerun_url, args.rerun_bind, args.rerun_hz = (
+        "save", tmp_path / "hil.rrd", None, "127.0.0.1", 100.0)
+    s = hil_walk(dxl_cfg, args, max_s=1.0)
+    assert s["telemetry"]["rows_logged"] > 50 and s["telemetry"]["rows_dropped"] == 0
+    rows = {}
+    for c in RrdReader(tmp_path / "hil.rrd").stream().to_chunks():
+        if not c.is_static:
+            rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
+    assert rows.get("/contact/max_force_n", 0) > 50 and rows.get("/stability/gia_margin_m_s2", 0) > 50
+    assert any(e.startswith("/joints/") for e in rows)
