@@ -115,7 +115,7 @@ def _damped_pinv(J, w, w_threshold, out):  # pragma: no cover
 
 
 @njit(cache=True)
-def _integrate(t, pos0, quat0, twist):  # pragma: no cover
+def integrate_twists(t, pos0, quat0, twist):  # pragma: no cover
     """Base poses from body twists (base frame) by the trapezoid rule (quaternion exponential)."""
     n = t.shape[0]
     quats = np.empty((n, 4))
@@ -152,6 +152,16 @@ def _integrate(t, pos0, quat0, twist):  # pragma: no cover
 
 
 @njit(cache=True)
+def _limb_joints(R, pos, swing_w, feet_w, swing, i, geom, target):  # pragma: no cover
+    """Limb i's joints (N, 3) with the base at the poses: its foot on the swing path or at its world point."""
+    for k in range(pos.shape[0]):
+        for a in range(3):
+            target[k, a] = swing_w[k, a] if i == swing else feet_w[i, a]
+    th, _c3 = outward_ik(_to_base(R, pos, target), geom)
+    return th
+
+
+@njit(cache=True)
 def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_min, w_max, scale, passes,
               geom, place_R, place_t, axes, lever, mass, inertia, foot_t, base_spatial):  # pragma: no cover
     """The MD base motion of one swing: returns base positions (N, 3), quaternions (N, 4), twists
@@ -184,10 +194,7 @@ def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_mi
         for k in range(n):
             H_b[k] = base_spatial
         for i in range(4):
-            for k in range(n):
-                for a in range(3):
-                    target[k, a] = swing_w[k, a] if i == swing else feet_w[i, a]
-            th, _c3 = outward_ik(_to_base(R, pos, target), geom[i])
+            th = _limb_joints(R, pos, swing_w, feet_w, swing, i, geom[i], target)
             joints[:, 3 * i:3 * i + 3] = th
             f_i, J_i, Hbm_i, Hb_i, _mm = chain_terms(th, place_R[i], place_t[i], axes[i], lever[i], mass[i],
                                                       inertia[i], foot_t[i])
@@ -228,14 +235,10 @@ def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_mi
             tw = np.linalg.solve(A, L_sw)
             for a in range(6):
                 twist[k, a] = -alpha[k] * tw[a]
-        pos, quat = _integrate(t, pos0, quat0, twist)
+        pos, quat = integrate_twists(t, pos0, quat0, twist)
     R = _rotations(quat)  # joints of the final poses (the last pass computed them on the previous ones)
     for i in range(4):
-        for k in range(n):
-            for a in range(3):
-                target[k, a] = swing_w[k, a] if i == swing else feet_w[i, a]
-        th, _c3 = outward_ik(_to_base(R, pos, target), geom[i])
-        joints[:, 3 * i:3 * i + 3] = th
+        joints[:, 3 * i:3 * i + 3] = _limb_joints(R, pos, swing_w, feet_w, swing, i, geom[i], target)
     return pos, quat, twist, alpha, joints
 
 

@@ -19,7 +19,6 @@ swings on fractal terrain (up to 2.1 mm of base travel): pass 2 moves the path b
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +26,7 @@ import numpy as np
 from controller.errors import PlanningError
 from controller.planning.geometry import quat_to_rot
 from controller.planning.limbs import RobotTerms, _skew_stack
-from controller.planning.md_kernel import md_passes
+from controller.planning.md_kernel import integrate_twists, md_passes
 
 
 @dataclass(frozen=True)
@@ -70,30 +69,6 @@ def damped_pinv(J: np.ndarray, w: np.ndarray, w_threshold: float, damping_m: flo
 def feet_in_base(pos: np.ndarray, R: np.ndarray, feet_world: np.ndarray) -> np.ndarray:
     """(N, 3) base-frame positions of world points (N, 3) for base poses (N, 3), (N, 3, 3)."""
     return np.einsum("nba,nb->na", R, feet_world - pos)
-
-
-def _integrate(t: np.ndarray, pos0: np.ndarray, quat0: np.ndarray, twist: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Base poses from body twists (base frame) by the trapezoid rule (quaternion exponential)."""
-    n = len(t)
-    quats = np.empty((n, 4))
-    quats[0] = quat0
-    x, y, z, w = (float(c) for c in quat0)
-    for k in range(n - 1):
-        dt = t[k + 1] - t[k]
-        wx, wy, wz = (0.5 * dt * (twist[k, 3 + i] + twist[k + 1, 3 + i]) for i in range(3))
-        ang = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if ang > 1e-12:
-            s = math.sin(0.5 * ang) / ang
-            bx, by, bz, bw = wx * s, wy * s, wz * s, math.cos(0.5 * ang)
-            x, y, z, w = (w * bx + x * bw + y * bz - z * by, w * by - x * bz + y * bw + z * bx,
-                          w * bz + x * by - y * bx + z * bw, w * bw - x * bx - y * by - z * bz)
-        quats[k + 1] = (x, y, z, w)
-    R = quat_to_rot(quats)
-    v_world = np.einsum("nab,nb->na", R, twist[:, :3])
-    steps = 0.5 * np.diff(t)[:, None] * (v_world[1:] + v_world[:-1])
-    pos = pos0 + np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
-    return pos, quats / np.linalg.norm(quats, axis=1, keepdims=True)
 
 
 def distribute(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np.ndarray,
@@ -152,8 +127,8 @@ def distribute_reference(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_w
         rates = (damped_pinv(Jsw, w[:, swing], alpha.w_min) @ v_sw[..., None])[..., 0]
         L_sw = (terms.chains[swing].coupling(kins[swing]) @ rates[..., None])[..., 0]
         twist = -a[:, None] * np.linalg.solve(A, L_sw[..., None])[..., 0]
-        pos, quat = _integrate(np.asarray(t_s, float), np.asarray(base_pos_m, float),
-                               np.asarray(base_quat_xyzw, float), twist)
+        pos, quat = integrate_twists(np.asarray(t_s, float), np.asarray(base_pos_m, float),
+                                     np.asarray(base_quat_xyzw, float), twist)
     R = quat_to_rot(quat)  # joints of the final poses (the last pass computed them on the previous ones)
     for i, ch in enumerate(terms.chains):
         target = swing_world_m if i == swing else np.broadcast_to(feet_world_m[i], (n, 3))
