@@ -18,8 +18,10 @@ import math
 import numpy as np
 from numba import njit
 
+from controller.planning.limbs_kernel import FAST_MATH
 
-@njit(cache=True, error_model="numpy")
+
+@njit(cache=True, error_model="numpy", fastmath=FAST_MATH)
 def swing_figures(p, tx_h, ty_h, tz, geom, KX, KZ, x0, z0, ycom, mass, Krot, dt, bounds, jac):  # pragma: no cover
     """Per-sample figures of one foot path and (with ``jac``) their tangents.
 
