@@ -40,7 +40,7 @@ from scipy.optimize import minimize
 from controller.errors import PlanningError
 from controller.planning.bezier import basis, control_points
 from controller.planning.limbs import LimbChain
-from controller.planning.lrst_kernel import ground_need, path_terms, swing_figures
+from controller.planning.lrst_kernel import epigraph_rows, ground_need, path_terms, swing_figures
 
 _PEAK_GAIN = 1.0 / (basis(np.array([0.5]))[0, 3] + basis(np.array([0.5]))[0, 4])  # P3=P4 raise -> peak
 
@@ -439,17 +439,8 @@ class SwingProblem:
         """
         key = x.tobytes()
         if key != self._key:
-            f_lin, f_ang, h, slack, clear, Tl, Ta, Th, Ts, Tc = self.evaluate(x)
-            i = int(np.argmax(h))
-            e = (self.w.step_height_m - h[i]) / self.scale[2]
-            Te = -Th[:, i] / self.scale[2]
-            j = np.argmin(slack, axis=1)
-            k = np.arange(6)
-            vals = np.concatenate([f_lin / self.scale[0], f_ang / self.scale[1], [e, -e], slack[k, j],
-                                   np.minimum(clear, 1.0) * _CLEAR_SCALE])
-            G = np.concatenate([Tl / self.scale[0], Ta / self.scale[1], Te[:, None], -Te[:, None], Ts[:, k, j],
-                                Tc * _CLEAR_SCALE], axis=1)
-            self._key, self._val = key, (vals, G.T)
+            self._val = epigraph_rows(*self.evaluate(x), self.scale, self.w.step_height_m, _CLEAR_SCALE)
+            self._key = key
         return self._val
 
     def figures(self, x: np.ndarray) -> tuple[float, float, float, bool, float]:

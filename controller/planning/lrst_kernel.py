@@ -313,6 +313,44 @@ def path_terms(x, fixed, Wf, start, d, dxy2, s, has_ground, x0, y0, step, rest, 
     return h, clear, Th, Tclear
 
 
+@njit(cache=True, error_model="numpy")
+def epigraph_rows(f_lin, f_ang, h, slack, clear, Tl, Ta, Th, Ts, Tc, scale, step_height, clear_scale):  # pragma: no cover
+    """The LRST epigraph's constraint values (m,) and gradients (m, 6) from one evaluation: |dL_lin/dt|,
+    |dL_ang/dt| (N-2 each, over their scales), the height error twice (+, -), each joint bound's smallest
+    slack (6), the clearance of every interior sample (N-2, mm, capped at 1 m). See
+    :meth:`controller.planning.lrst.SwingProblem._parts`."""
+    ni = f_lin.shape[0]
+    m = 3 * ni + 8
+    vals = np.empty(m)
+    G = np.empty((m, 6))
+    i_h = 0
+    for k in range(1, h.shape[0]):
+        if h[k] > h[i_h]:
+            i_h = k
+    e = (step_height - h[i_h]) / scale[2]
+    for r in range(ni):
+        vals[r] = f_lin[r] / scale[0]
+        vals[ni + r] = f_ang[r] / scale[1]
+        vals[2 * ni + 8 + r] = min(clear[r], 1.0) * clear_scale
+        for j in range(6):
+            G[r, j] = Tl[j, r] / scale[0]
+            G[ni + r, j] = Ta[j, r] / scale[1]
+            G[2 * ni + 8 + r, j] = Tc[j, r] * clear_scale
+    vals[2 * ni], vals[2 * ni + 1] = e, -e
+    for j in range(6):
+        G[2 * ni, j] = -Th[j, i_h] / scale[2]
+        G[2 * ni + 1, j] = Th[j, i_h] / scale[2]
+    for b in range(6):
+        lo = 0
+        for r in range(1, ni):
+            if slack[b, r] < slack[b, lo]:
+                lo = r
+        vals[2 * ni + 2 + b] = slack[b, lo]
+        for j in range(6):
+            G[2 * ni + 2 + b, j] = Ts[j, b, lo]
+    return vals, G
+
+
 def warm_up() -> None:
     """Load (or compile) the kernel now, so a planner's first swing does not pay for it."""
     n = 8
@@ -326,3 +364,7 @@ def warm_up() -> None:
     path_terms(np.zeros(6), np.zeros((n, 3)), np.ones((2, n)), np.zeros(3), np.array([0.08, 0.0, 0.0]), 0.0064,
                np.linspace(0.0, 1.0, n), True, 0.0, 0.0, 0.01, np.zeros((3, 3)), 0.005, np.zeros((2, 2)), 0.004,
                0.0, 0.0, 0.008, np.tile([0.0, 0.0, 0.008], (2, 1)), t, t, np.zeros((6, 3, n)), t, True)
+    ni = n - 2
+    z6 = np.zeros((6, ni))
+    epigraph_rows(np.ones(ni), np.ones(ni), np.zeros(n), np.zeros((6, ni)), np.ones(ni), z6, z6, np.zeros((6, n)),
+                  np.zeros((6, 6, ni)), z6, np.ones(3), 0.04, 1e3)
