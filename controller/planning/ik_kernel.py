@@ -58,10 +58,10 @@ def _within(lo, hi, l, t1, t2, t3, margin):  # pragma: no cover
 
 
 @njit(cache=True)
-def stance_ik(R, pos, targets, geom, lo, hi, margin, out, ok):  # pragma: no cover
+def stance_ik(quat, pos, targets, geom, lo, hi, margin, out, ok):  # pragma: no cover
     """Joint angles of all limbs with the base at K poses and each foot at its world target.
 
-    R (K, 3, 3) base rotations (world from base), pos (K, 3) base positions, targets (L, K, 3) world
+    quat (K, 4) base orientations (x, y, z, w; normalised here), pos (K, 3) base positions, targets (L, K, 3) world
     feet, geom/lo/hi from :func:`limb_constants`, margin (rad) shrinks the limits. Writes ``out`` (K, 3 L)
     (limb l in columns 3 l .. 3 l + 2) and ``ok`` (L, K): the same angles and feasibility as
     ``RobotModel.limb_ik_batch`` of each limb's base-frame targets (outward branch unless only the folded
@@ -70,6 +70,13 @@ def stance_ik(R, pos, targets, geom, lo, hi, margin, out, ok):  # pragma: no cov
     """
     K = pos.shape[0]
     L = targets.shape[0]
+    R = np.empty((K, 3, 3))  # world from base, as geometry.quat_to_rot
+    for k in range(K):
+        n = math.sqrt(quat[k, 0] ** 2 + quat[k, 1] ** 2 + quat[k, 2] ** 2 + quat[k, 3] ** 2)
+        x, y, z, w = quat[k, 0] / n, quat[k, 1] / n, quat[k, 2] / n, quat[k, 3] / n
+        R[k, 0, 0], R[k, 0, 1], R[k, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+        R[k, 1, 0], R[k, 1, 1], R[k, 1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+        R[k, 2, 0], R[k, 2, 1], R[k, 2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
     for l in range(L):
         hx, hy, hz, yaw0 = geom[l, 0], geom[l, 1], geom[l, 2], geom[l, 3]
         ax, ay, az, L2, L3 = geom[l, 4], geom[l, 5], geom[l, 6], geom[l, 7], geom[l, 8]
@@ -105,5 +112,5 @@ def stance_ik(R, pos, targets, geom, lo, hi, margin, out, ok):  # pragma: no cov
 def warm_up() -> None:
     """Load (or compile) the kernel now, so a planner's first step does not pay for it."""
     geom = np.array([[0.05, 0.05, 0.0, 0.8, 0.02, 0.01, 0.0, 0.07, 0.1]])
-    stance_ik(np.eye(3)[None].copy(), np.zeros((1, 3)), np.array([[[0.15, 0.1, -0.08]]]), geom,
+    stance_ik(np.array([[0.0, 0.0, 0.0, 1.0]]), np.zeros((1, 3)), np.array([[[0.15, 0.1, -0.08]]]), geom,
               -np.ones((1, 3)), np.ones((1, 3)), 0.0, np.empty((1, 3)), np.empty((1, 1), np.bool_))

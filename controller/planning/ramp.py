@@ -228,12 +228,12 @@ class _PlannerBase(ABC):
         lift = (collision_lift_m(self.terrain, post, target, self.face, p.h_add_m)
                 if self.collision_lift else 0.0)
         target = BasePose(pos_m=target.pos_m + np.array([0.0, 0.0, lift]), rot=target.rot, quat_xyzw=target.quat_xyzw)
-        end_joints = self._ik_all(target.pos_m[None], target.rot[None], new_feet, None, "the planned stance")[0]
+        end_joints = self._ik_all(target.pos_m[None], target.quat_xyzw[None], new_feet, None, "the planned stance")[0]
 
         k_bm = max(2, int(math.ceil(p.base_move_s / p.dt_s - 1e-9)))
         tau = np.arange(k_bm + 1) / k_bm
         bm_pos, bm_quat = interpolate_pose(post, target, _quintic(tau))
-        bm_joints = self._ik_all(bm_pos, quat_to_rot(bm_quat), new_feet, None, "the base move")
+        bm_joints = self._ik_all(bm_pos, bm_quat, new_feet, None, "the base move")
         bm_joints[-1] = end_joints
 
         swing_traj = Trajectory(dt_s=p.dt_s, joints_rad=sw.joints, joint_vel_rad_s=_rates(sw.joints, p.dt_s),
@@ -267,9 +267,10 @@ class _PlannerBase(ABC):
         return base_rot @ (self.model.palm_centres_base(limb, ang[0]) - local)
 
     # ------------------------------------------------------------------ helpers
-    def _ik_all(self, pos: np.ndarray, R: np.ndarray, feet_world: np.ndarray, swing: tuple[int, np.ndarray] | None,
-                what: str) -> np.ndarray:
-        """(K, 12) joints keeping the feet at their world points (the swing foot on its path)."""
+    def _ik_all(self, pos: np.ndarray, quat: np.ndarray, feet_world: np.ndarray,
+                swing: tuple[int, np.ndarray] | None, what: str) -> np.ndarray:
+        """(K, 12) joints keeping the feet at their world points (the swing foot on its path) with the
+        base at positions (K, 3) and quaternions (K, 4)."""
         K = len(pos)
         targets = np.empty((4, K, 3))
         targets[:] = np.asarray(feet_world, float)[:, None, :]
@@ -277,13 +278,13 @@ class _PlannerBase(ABC):
             targets[swing[0]] = swing[1]
         out = np.empty((K, 12))
         ok = np.empty((4, K), bool)
-        R = np.array(np.broadcast_to(R, (K, 3, 3)), dtype=float)  # writeable: read-only is another kernel type
+        quat = np.array(np.broadcast_to(quat, (K, 4)), dtype=float)  # writeable: read-only is another kernel type
         pos = np.array(pos, dtype=float)
-        ik_kernel.stance_ik(R, pos, targets, *self._ik_consts, self.p.joint_margin_rad, out, ok)
+        ik_kernel.stance_ik(quat, pos, targets, *self._ik_consts, self.p.joint_margin_rad, out, ok)
         if not ok.all():
             j = int(np.flatnonzero(~ok.all(axis=1))[0])
             k = int(np.flatnonzero(~ok[j])[0])
-            local = (targets[j, k] - pos[k]) @ R[k]
+            local = (targets[j, k] - pos[k]) @ quat_to_rot(quat[k])
             raise PlanningError(f"{LIMBS[j]}: {what} leaves the joint limits (margin "
                                 f"{math.degrees(self.p.joint_margin_rad):.1f} deg) at sample {k} of {K}, "
                                 f"foot at {np.round(local, 4).tolist()} m in the base frame")
@@ -403,7 +404,7 @@ class RampPlanner(_PlannerBase):
             pos = np.ascontiguousarray(pose[:, :3])
             quat = pose[:, 3:] / np.linalg.norm(pose[:, 3:], axis=1, keepdims=True)
             try:
-                joints = self._ik_all(pos, quat_to_rot(quat), feet, (i, path), "the swing")
+                joints = self._ik_all(pos, quat, feet, (i, path), "the swing")
                 break
             except PlanningError:
                 if attempt == 3:
@@ -430,6 +431,6 @@ class BaselinePlanner(_PlannerBase):
         n = len(t)
         pos = np.broadcast_to(start.base_pos_m, (n, 3)).copy()
         quat = np.broadcast_to(start.base_quat_xyzw, (n, 4)).copy()
-        joints = self._ik_all(pos, np.broadcast_to(R0, (n, 3, 3)), feet, (i, path), "the swing")
+        joints = self._ik_all(pos, quat, feet, (i, path), "the swing")
         joints[0] = start.joints_rad
         return _Swing(joints=joints, base_pos=pos, base_quat=quat, path=path, alpha=np.zeros(n))
