@@ -61,6 +61,8 @@ class PlannerParams:
     holding_force_n: float = 0.9
     md_dt_s: float = 0.05  # momentum-distribution instants
     figure_dt_s: float = 0.02  # grid of the predicted figures (momentum rates, GIA margin)
+    base_move_dt_s: float = 0.02  # the base move's setpoint spacing (the controller interpolates between them:
+    # on this smooth quintic that is exact to ~5 urad; the runtime's re-fit of the base move uses the same grid)
 
     @classmethod
     def from_config(cls, cfg: Config, dt_s: float | None = None) -> "PlannerParams":
@@ -230,7 +232,9 @@ class _PlannerBase(ABC):
         target = BasePose(pos_m=target.pos_m + np.array([0.0, 0.0, lift]), rot=target.rot, quat_xyzw=target.quat_xyzw)
         end_joints = self._ik_all(target.pos_m[None], target.quat_xyzw[None], new_feet, None, "the planned stance")[0]
 
-        k_bm = max(2, int(math.ceil(p.base_move_s / p.dt_s - 1e-9)))
+        bm_dt = max(p.dt_s, p.base_move_dt_s)
+        k_bm = max(2, int(math.ceil(p.base_move_s / bm_dt - 1e-9)))
+        bm_dt = p.base_move_s / k_bm
         tau = np.arange(k_bm + 1) / k_bm
         bm_pos, bm_quat = interpolate_pose(post, target, _quintic(tau))
         bm_joints = self._ik_all(bm_pos, bm_quat, new_feet, None, "the base move")
@@ -238,8 +242,9 @@ class _PlannerBase(ABC):
 
         swing_traj = Trajectory(dt_s=p.dt_s, joints_rad=sw.joints, joint_vel_rad_s=_rates(sw.joints, p.dt_s),
                                 base_pos_m=sw.base_pos, base_quat_xyzw=sw.base_quat)
-        bm_traj = Trajectory(dt_s=p.dt_s, joints_rad=bm_joints, joint_vel_rad_s=_rates(bm_joints, p.dt_s),
-                             base_pos_m=bm_pos, base_quat_xyzw=bm_quat)
+        bm_vel = _rates(bm_joints, bm_dt)
+        bm_traj = Trajectory(dt_s=bm_dt, joints_rad=bm_joints, joint_vel_rad_s=bm_vel, base_pos_m=bm_pos,
+                             base_quat_xyzw=bm_quat, joint_acc_rad_s2=_rates(bm_vel, bm_dt))
         end = StanceState(base_pos_m=target.pos_m.copy(), base_quat_xyzw=target.quat_xyzw.copy(),
                           joints_rad=end_joints.copy(), feet_world_m=new_feet)
         f_lin, f_ang, gia = self._figures(swing_traj, bm_traj, feet, new_feet, i)
@@ -295,11 +300,11 @@ class _PlannerBase(ABC):
         """Predicted max |dL/dt| of the whole robot over the swing (linear; angular about the CoM, world
         axes) and the minimum GIA margin over swing and base move, from the planned motion."""
         p = self.p
-        step = max(1, int(round(p.figure_dt_s / p.dt_s)))
         margins = []
         rates_out = []
         for traj, fixed_feet, grasping in ((swing, feet, np.arange(4) != i), (bm, new_feet, np.ones(4, bool))):
             K = len(traj.joints_rad)
+            step = max(1, int(round(p.figure_dt_s / traj.dt_s)))
             idx = np.unique(np.concatenate([np.arange(0, K, step), [K - 1]]))
             dlin, dang, com_w = phase_rates(self.terms, traj.joints_rad[idx], traj.base_pos_m[idx],
                                             traj.base_quat_xyzw[idx], idx * traj.dt_s)

@@ -38,7 +38,7 @@ def test_plan_starts_at_the_start_and_ends_at_the_end_stance_continuously(plans,
     np.testing.assert_allclose(plan.base_move.base_pos_m[-1], plan.end.base_pos_m, atol=1e-12)
     for traj in (plan.swing, plan.base_move):
         assert traj.duration_s == pytest.approx(1.75, abs=traj.dt_s)
-        assert np.abs(np.diff(traj.joints_rad, axis=0)).max() < 0.01  # no jumps between 2 ms setpoints
+        assert np.abs(np.diff(traj.joints_rad, axis=0)).max() < 0.01  # no jumps between setpoints (2 ms, 20 ms)
         np.testing.assert_allclose(traj.joint_vel_rad_s[[0, -1]], 0.0)
     j, v = np.zeros(12), np.zeros(12)
     plan.swing.sample_into(plan.swing.duration_s, j, v)
@@ -69,6 +69,29 @@ def test_ramp_moves_the_base_during_the_swing_and_baseline_does_not(plans):
     assert ramp.figures.max_dlin_n < base.figures.max_dlin_n
     assert 0.0 < ramp.figures.min_gia_margin
     assert np.all((ramp.figures.alpha >= 0) & (ramp.figures.alpha <= 1))
+
+
+@pytest.mark.parametrize("name", ["ramp", "baseline"])
+def test_the_base_move_on_its_coarse_grid_interpolates_to_fixed_feet_at_the_control_rate(model, plans, name):
+    """The base move is planned every ~20 ms; the controller interpolates its setpoints at 2 ms. Between
+    grid points the feet stay where they are to a few micrometres (the quintic is that smooth)."""
+    from controller.planning.geometry import quat_to_rot
+
+    _, plan = plans[name]
+    bm = plan.base_move
+    assert bm.dt_s > 0.015 and bm.joint_acc_rad_s2 is not None
+    np.testing.assert_allclose(bm.joint_acc_rad_s2[[0, -1]], 0.0)
+    j, v = np.zeros(12), np.zeros(12)
+    worst = 0.0
+    for t in np.arange(0.001, bm.duration_s, 0.002):
+        bm.sample_into(t, j, v)
+        k = min(int(t / bm.dt_s), len(bm.joints_rad) - 2)
+        w = t / bm.dt_s - k
+        pos = (1 - w) * bm.base_pos_m[k] + w * bm.base_pos_m[k + 1]
+        quat = (1 - w) * bm.base_quat_xyzw[k] + w * bm.base_quat_xyzw[k + 1]
+        feet = pos + model.feet_in_base(j) @ quat_to_rot(quat / np.linalg.norm(quat)).T
+        worst = max(worst, float(np.abs(feet - plan.end.feet_world_m).max()))
+    assert worst < 5e-6
 
 
 def test_unreachable_foothold_is_a_planning_error(model):
