@@ -123,7 +123,8 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``).
 
     ``max_s`` caps the walk's sim time (tests walk a few seconds of it)."""
-    from controller.cli.sim_cmd import check_sim_args, telemetry_maker, truth_summary
+    from controller.cli.sim_cmd import check_sim_args, truth_summary
+    from controller.cli.telemetry_args import telemetry_maker
     from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
     from controller.planning.ramp import stance_from_joints

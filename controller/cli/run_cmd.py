@@ -45,23 +45,9 @@ def start_frame_stance(model: Any, joints_rad: np.ndarray):
     return stance_from_joints(model, joints_rad, base, np.array([0.0, 0.0, 0.0, 1.0]))
 
 
-def telemetry_maker(args: argparse.Namespace, cfg: Any, terrain: Any):
-    """What run_walk calls to start the run's telemetry (None when --rerun is off). A robot has no
-    ground truth: the recording shows commands, encoders, IMU, the monitor, plans and the loop, and the
-    base where the plan puts it."""
-    if getattr(args, "rerun", "off") == "off":
-        return None
-    from controller.cli.telemetry_args import telemetry_from_args
-
-    def make(*, controller, loop):
-        return telemetry_from_args(args, controller=controller, loop=loop, terrain=terrain, truth=None, cfg=cfg,
-                                   announce=lambda text: print(text, file=sys.stderr, flush=True))
-
-    return make
-
-
 def run(args: argparse.Namespace) -> int:
     from controller.cli.sim_cmd import check_sim_args
+    from controller.cli.telemetry_args import telemetry_maker
     from controller.cli.walk import planner_factory, run_walk, walk_summary
     from controller.errors import ConfigError
     from controller.robot.model import RobotModel
@@ -88,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate),
                           steps=4 * args.cycles, rate_hz=rate, paced=True, realtime_os=not args.no_rt,
                           progress=not args.json, torque_off_when_stopped=args.torque_off_on_exit,
-                          make_telemetry=telemetry_maker(args, cfg, terrain))
+                          make_telemetry=telemetry_maker(args, cfg), telemetry_context={"terrain": terrain})
     finally:
         backend.close()
     summary = walk_summary(result, args.planner)

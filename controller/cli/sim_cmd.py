@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
@@ -32,20 +31,6 @@ def add_sim_args(p: argparse.ArgumentParser) -> None:
     from controller.cli.telemetry_args import add_rerun_args
 
     add_rerun_args(p)
-
-
-def telemetry_maker(args: argparse.Namespace, cfg: Any):
-    """What run_walk calls to start the run's telemetry (None when --rerun is off)."""
-    if getattr(args, "rerun", "off") == "off":
-        return None
-    from controller.cli.telemetry_args import telemetry_from_args, truth_from_ground_truth
-
-    def make(*, controller, loop, terrain, truth, mass_kg):
-        return telemetry_from_args(args, controller=controller, loop=loop, terrain=terrain,
-                                   truth=truth_from_ground_truth(truth, mass_kg), cfg=cfg,
-                                   announce=lambda text: print(text, file=sys.stderr, flush=True))
-
-    return make
 
 
 def check_sim_args(args: argparse.Namespace) -> None:
@@ -80,6 +65,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
 
     check_sim_args(args)
     if make_telemetry is None:
+        from controller.cli.telemetry_args import telemetry_maker
+
         make_telemetry = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
     if sim_process is None:

@@ -16,6 +16,7 @@ Usage in a command::
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
 from pathlib import Path
 from typing import Any, Callable
@@ -99,3 +100,20 @@ def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], T
                             mass_kg * float(np.linalg.norm(s.com_acc_m_s2)))
 
     return provide
+
+
+def telemetry_maker(args: argparse.Namespace, cfg: Any) -> Callable[..., Telemetry | None] | None:
+    """What ``run_walk`` calls to start a walk's telemetry (None when --rerun is off). Its
+    ``telemetry_context`` brings the terrain and, from a simulated world, the ground truth and the mass;
+    a robot has no ground truth, and its recording then shows commands, encoders, IMU, the monitor,
+    plans and the loop, with the base where the plan puts it."""
+    if getattr(args, "rerun", "off") == "off":
+        return None
+
+    def make(*, controller: Any, loop: Any, terrain: HeightMap | None = None, truth: Any = None,
+             mass_kg: float | None = None) -> Telemetry | None:
+        provider = truth_from_ground_truth(truth, float(mass_kg)) if truth is not None else None
+        return telemetry_from_args(args, controller=controller, loop=loop, terrain=terrain, truth=provider, cfg=cfg,
+                                   announce=lambda text: print(text, file=sys.stderr, flush=True))
+
+    return make

@@ -16,8 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from controller.planning.limbs_kernel import chain_terms
-from controller.planning.md_kernel import _rotations
+from controller.planning.limbs_kernel import chain_terms, rotations
 
 
 @njit(cache=True)
@@ -49,7 +48,7 @@ def momentum_rates(joints, pos, quat, t, place_R, place_t, axes, lever, mass, in
     the base frame about the base origin, then moved to the CoM and rotated to the world.
     """
     K = t.shape[0]
-    R = _rotations(quat)
+    R = rotations(quat)
     H_b = np.empty((K, 6, 6))
     moment = np.empty((K, 3))
     for k in range(K):

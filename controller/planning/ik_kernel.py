@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
+from controller.planning.limbs_kernel import rotations
 from controller.robot.model import LimbGeometry
 
 _EPS = 1e-12
@@ -70,13 +71,7 @@ def stance_ik(quat, pos, targets, geom, lo, hi, margin, out, ok):  # pragma: no 
     """
     K = pos.shape[0]
     L = targets.shape[0]
-    R = np.empty((K, 3, 3))  # world from base, as geometry.quat_to_rot
-    for k in range(K):
-        n = math.sqrt(quat[k, 0] ** 2 + quat[k, 1] ** 2 + quat[k, 2] ** 2 + quat[k, 3] ** 2)
-        x, y, z, w = quat[k, 0] / n, quat[k, 1] / n, quat[k, 2] / n, quat[k, 3] / n
-        R[k, 0, 0], R[k, 0, 1], R[k, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
-        R[k, 1, 0], R[k, 1, 1], R[k, 1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
-        R[k, 2, 0], R[k, 2, 1], R[k, 2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    R = rotations(quat)  # world from base
     for l in range(L):
         hx, hy, hz, yaw0 = geom[l, 0], geom[l, 1], geom[l, 2], geom[l, 3]
         ax, ay, az, L2, L3 = geom[l, 4], geom[l, 5], geom[l, 6], geom[l, 7], geom[l, 8]

@@ -20,6 +20,7 @@ import numpy as np
 from controller.errors import ModelError
 from controller.robot.describe import JOINT_ROLES, LIMBS
 from controller.robot.model import RobotModel
+from controller.planning.ik_kernel import limb_constants
 from controller.planning.limbs_kernel import chain_terms
 
 
@@ -166,9 +167,7 @@ class RobotTerms:
         self.total_mass = model.total_mass_kg
         ch = self.chains
         # the chains' constants stacked over the limbs, for the compiled kernels
-        self.stacked = (np.array([[*c.geometry.hip_m, c.geometry.hip_yaw_rad, *c.geometry.coxa_m, c.geometry.femur_m,
-                                   c.geometry.tibia_m] for c in ch]),
-                        np.array([c.place_R for c in ch]), np.array([c.place_t for c in ch]),
+        self.stacked = (limb_constants([c.geometry for c in ch])[0], np.array([c.place_R for c in ch]), np.array([c.place_t for c in ch]),
                         np.array([c.local_axes for c in ch]), np.array([c.lever for c in ch]),
                         np.array([c.mass for c in ch]), np.array([c.local_inertia for c in ch]),
                         np.array([c.foot_t for c in ch]), np.ascontiguousarray(self.base_spatial))

@@ -124,6 +124,26 @@ def chain_terms(theta, place_R, place_t, axis, lever, mass, inertia, foot_t):  #
     return foot, J, Hbm, Hb, mm
 
 
+@njit(cache=True)
+def rotations(quat):  # pragma: no cover
+    """(N, 3, 3) from (N, 4) quaternions (x, y, z, w), normalised first (as geometry.quat_to_rot)."""
+    n = quat.shape[0]
+    R = np.empty((n, 3, 3))
+    for k in range(n):
+        s = math.sqrt(quat[k, 0] ** 2 + quat[k, 1] ** 2 + quat[k, 2] ** 2 + quat[k, 3] ** 2)
+        x, y, z, w = quat[k, 0] / s, quat[k, 1] / s, quat[k, 2] / s, quat[k, 3] / s
+        R[k, 0, 0] = 1 - 2 * (y * y + z * z)
+        R[k, 0, 1] = 2 * (x * y - z * w)
+        R[k, 0, 2] = 2 * (x * z + y * w)
+        R[k, 1, 0] = 2 * (x * y + z * w)
+        R[k, 1, 1] = 1 - 2 * (x * x + z * z)
+        R[k, 1, 2] = 2 * (y * z - x * w)
+        R[k, 2, 0] = 2 * (x * z - y * w)
+        R[k, 2, 1] = 2 * (y * z + x * w)
+        R[k, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
 def warm_up() -> None:
     """Load (or compile) the kernel now, so a planner's first step does not pay for it."""
     eye = np.broadcast_to(np.eye(3), (3, 3, 3)).copy()

@@ -39,6 +39,7 @@ from scipy.optimize import minimize
 
 from controller.errors import PlanningError
 from controller.planning.bezier import basis, control_points
+from controller.planning.ik_kernel import limb_constants
 from controller.planning.limbs import LimbChain
 from controller.planning.lrst_kernel import epigraph_rows, ground_need, path_terms, swing_figures
 
@@ -322,7 +323,7 @@ class SwingProblem:
                 if j % 3 < 2:
                     self._Tu[j] = self._Wf[j // 3] * d[j % 3] / self._dxy2
         pl = self.planar
-        self._geom = np.array([*g.hip_m, g.hip_yaw_rad, *g.coxa_m, g.femur_m, g.tibia_m], float)
+        self._geom = limb_constants([g])[0][0]
         self._planar_consts = (pl._KX.astype(float), pl._KZ.astype(float), pl._x0.astype(float),
                                (pl._z0 + pl.hip[2]).astype(float), pl._y.astype(float), pl.mass.astype(float),
                                np.ascontiguousarray(pl._Krot, dtype=float))

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from controller.planning.limbs_kernel import chain_terms
+from controller.planning.limbs_kernel import chain_terms, rotations
 
 DAMPING_M = 0.01  # damped pseudo-inverse: lambda grows from 0 to this as manipulability drops below w_min
 
@@ -47,26 +47,6 @@ def outward_ik(P, geom):  # pragma: no cover
         th[k, 2] = knee
         c3s[k] = c3
     return th, c3s
-
-
-@njit(cache=True)
-def _rotations(quat):  # pragma: no cover
-    """(N, 3, 3) from (N, 4) quaternions (x, y, z, w), normalised first (as geometry.quat_to_rot)."""
-    n = quat.shape[0]
-    R = np.empty((n, 3, 3))
-    for k in range(n):
-        s = math.sqrt(quat[k, 0] ** 2 + quat[k, 1] ** 2 + quat[k, 2] ** 2 + quat[k, 3] ** 2)
-        x, y, z, w = quat[k, 0] / s, quat[k, 1] / s, quat[k, 2] / s, quat[k, 3] / s
-        R[k, 0, 0] = 1 - 2 * (y * y + z * z)
-        R[k, 0, 1] = 2 * (x * y - z * w)
-        R[k, 0, 2] = 2 * (x * z + y * w)
-        R[k, 1, 0] = 2 * (x * y + z * w)
-        R[k, 1, 1] = 1 - 2 * (x * x + z * z)
-        R[k, 1, 2] = 2 * (y * z - x * w)
-        R[k, 2, 0] = 2 * (x * z - y * w)
-        R[k, 2, 1] = 2 * (y * z + x * w)
-        R[k, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
 
 
 @njit(cache=True)
@@ -133,7 +113,7 @@ def integrate_twists(t, pos0, quat0, twist):  # pragma: no cover
             x, y, z, w = (w * bx + x * bw + y * bz - z * by, w * by - x * bz + y * bw + z * bx,
                           w * bz + x * by - y * bx + z * bw, w * bw - x * bx - y * by - z * bz)
         quats[k + 1, 0], quats[k + 1, 1], quats[k + 1, 2], quats[k + 1, 3] = x, y, z, w
-    R = _rotations(quats)
+    R = rotations(quats)
     v = np.empty((n, 3))  # world linear velocity
     for k in range(n):
         for a in range(3):
@@ -189,7 +169,7 @@ def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_mi
     w = np.empty((n, 4))
     P = np.empty((3, 3))
     for _ in range(passes):
-        R = _rotations(quat)
+        R = rotations(quat)
         H_b = np.empty((n, 6, 6))
         for k in range(n):
             H_b[k] = base_spatial
@@ -236,7 +216,7 @@ def md_passes(swing, t, swing_w, swing_v, feet_w, pos0, quat0, auto, fixed, w_mi
             for a in range(6):
                 twist[k, a] = -alpha[k] * tw[a]
         pos, quat = integrate_twists(t, pos0, quat0, twist)
-    R = _rotations(quat)  # joints of the final poses (the last pass computed them on the previous ones)
+    R = rotations(quat)  # joints of the final poses (the last pass computed them on the previous ones)
     for i in range(4):
         joints[:, 3 * i:3 * i + 3] = _limb_joints(R, pos, swing_w, feet_w, swing, i, geom[i], target)
     return pos, quat, twist, alpha, joints

@@ -39,6 +39,10 @@ class AlphaRule:
     w_max: float
     scale: float = 1.0  # below 1: less distribution (the planner's fallback when full MD leaves the limits)
 
+    def __post_init__(self) -> None:
+        if self.mode not in ("auto", "fixed"):
+            raise PlanningError(f"alpha mode must be 'auto' or 'fixed', not {self.mode!r}")
+
     def __call__(self, min_manipulability: np.ndarray) -> np.ndarray:
         w = np.asarray(min_manipulability, dtype=float)
         if self.mode == "fixed":
@@ -80,8 +84,6 @@ def distribute(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np
     ``swing_world_m`` (N, 3) with velocity ``swing_vel_world_m_s``. Compiled
     (:func:`controller.planning.md_kernel.md_passes`); the same numbers as :func:`distribute_reference`.
     """
-    if alpha.mode not in ("auto", "fixed"):
-        raise PlanningError(f"alpha mode must be 'auto' or 'fixed', not {alpha.mode!r}")
     # fresh writeable arrays: a read-only view (what broadcast_to gives) is another type to the kernel
     f = lambda a, shape: np.array(np.broadcast_to(np.asarray(a, dtype=float), shape))
     n = len(t_s)

@@ -184,7 +184,7 @@ class _PlannerBase(ABC):
         self.face = lower_face_points(model.base_box_m, model.base_low_m)
         self.M = model.total_mass_kg
         self.g = np.asarray(params.gravity_m_s2, float)
-        self._ik_consts = ik_kernel.limb_constants([model.limb_geometry[model.limb_index(l)] for l in LIMBS])
+        self._ik_consts = ik_kernel.limb_constants([ch.geometry for ch in self.terms.chains])
         limbs_kernel.warm_up()  # compiled kernels load now, not on the first step's deadline
         ik_kernel.warm_up()
         figures_kernel.warm_up()

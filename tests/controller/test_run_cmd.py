@@ -45,7 +45,7 @@ def test_run_records_telemetry_without_ground_truth(tmp_path, model):
 
     from rerun.chunk import RrdReader
 
-    from controller.cli.run_cmd import telemetry_maker
+    from controller.cli.telemetry_args import telemetry_maker
     from controller.cli.walk import run_walk
     from controller.config import load_config
     from controller.terrain import HeightMap
@@ -58,9 +58,10 @@ def test_run_records_telemetry_without_ground_truth(tmp_path, model):
     joints = model.ik(model.nominal_feet_base(cfg.stance.foot_x_m, cfg.stance.foot_y_m, cfg.stance.height_m))
     backend = FakeBackend(joints, 1.0 / rate)
     initial = start_frame_stance(model, joints)
-    make = telemetry_maker(args, cfg, HeightMap.flat(1.0, 0.01))
+    make = telemetry_maker(args, cfg)
     result = run_walk(cfg, backend, initial, lambda: FakePlanner(1.0 / rate), steps=1, rate_hz=rate, paced=False,
-                      progress=False, make_telemetry=make, max_s=2.0)
+                      progress=False, make_telemetry=make, telemetry_context={"terrain": HeightMap.flat(1.0, 0.01)},
+                      max_s=2.0)
     assert result.telemetry["rows_logged"] > 50 and result.telemetry["rows_dropped"] == 0
     rows = {}
     for c in RrdReader(path).stream().to_chunks():
@@ -69,4 +70,4 @@ def test_run_records_telemetry_without_ground_truth(tmp_path, model):
     assert any(e.startswith("/joints/") for e in rows)
     assert rows.get("/gait/phase", 0) > 50 and rows.get("/loop/timing_s", 0) > 50
     assert rows.get("/contact/max_force_n", 0) == 0  # no truth on a robot: nothing invented
-    assert telemetry_maker(argparse.Namespace(rerun="off"), cfg, None) is None
+    assert telemetry_maker(argparse.Namespace(rerun="off"), cfg) is None

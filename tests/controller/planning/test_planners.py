@@ -146,6 +146,29 @@ def test_compiled_phase_momentum_rates_equal_the_numpy_statement_of_them(model, 
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
 
 
+def test_predicted_momentum_rates_and_com_agree_with_pinocchio(model, plans):
+    """Independently of the planner's own algebra: Pinocchio's CoM of each planned configuration, and the
+    time derivative of its centroidal momentum (configuration velocity by central differences on the
+    Lie group), give the planned swing's CoM and momentum rates (interior samples)."""
+    import pinocchio as pin
+
+    from controller.planning.limbs import RobotTerms
+    from controller.planning.ramp import phase_rates
+
+    sw = plans["ramp"][1].swing
+    idx = np.arange(0, len(sw.joints_rad), 10)
+    t = idx * sw.dt_s
+    dlin, dang, com = phase_rates(RobotTerms(model), sw.joints_rad[idx], sw.base_pos_m[idx], sw.base_quat_xyzw[idx], t)
+    qs = [model.configuration(sw.joints_rad[k], sw.base_pos_m[k], sw.base_quat_xyzw[k]) for k in idx]
+    np.testing.assert_allclose(com, [model.com_in_world(q) for q in qs], atol=1e-12)
+    h = np.array([model.centroidal_momentum(qs[k], pin.difference(model.pinocchio_model, qs[k - 1], qs[k + 1])
+                                            / (t[k + 1] - t[k - 1])) for k in range(1, len(qs) - 1)])
+    inner = slice(2, -2)  # np.gradient is first order at the ends of either series
+    for got, ref in ((dlin, h[:, :3]), (dang, h[:, 3:])):
+        ref_rate = np.gradient(ref, t[1:-1], axis=0)
+        np.testing.assert_allclose(got[1:-1][inner], ref_rate[inner], atol=1e-4 * np.abs(got).max())
+
+
 def test_on_rough_ground_rams_swing_clears_the_terrain_where_the_baselines_cuts_into_it(model):
     """A Hurst 0.3 fractal terrain (sim's generator, the walk's world): at every control-rate sample of
     the first swing, RAMP's palm is above where it would rest on the terrain, by the configured 5 mm
