@@ -20,12 +20,13 @@ How it is solved:
   moves in the plane of its yaw, so the link CoMs and rotations have flat closed forms), with central
   differences in time. It agrees with the model's H_bm phi_dot to the discretisation (tested).
 - Epigraph form makes the maxima exact: min C1 s1 + C2 s2 + C3 s3 with s1 >= |dL_lin/dt| at every
-  sample within a few samples of a local peak (peaks of at least half the max), s2 likewise,
-  s3 >= |h_sw - max h|, every joint bound's smallest slack >= 0 (the knee's as the knee cosine,
-  smooth even out of reach), and the ground clearance >= 0 next to its local minima near the ground.
-  SLSQP with exact gradients (forward mode by hand through the Bezier, the closed-form IK and the
-  rates, compiled in :mod:`controller.planning.lrst_kernel`); if a sample left out ends above its
-  bound (or below the ground), it joins and SLSQP resumes from there. Warm start from the previous
+  interior sample, s2 likewise, s3 >= |h_sw - max h|, every joint bound's smallest slack >= 0 (the
+  knee's as the knee cosine, smooth even out of reach), and the ground clearance >= 0 at every
+  interior sample: 9 variables, ~270 constraints, of which ~6-9 are active at the optimum.
+- Solved by :func:`controller.planning.sqp.sqp` (SQP with a dual active-set QP, whose cost follows
+  the active constraints, so no sample needs leaving out) with exact gradients: forward mode by
+  hand through the Bezier, the closed-form IK and the rates, compiled in
+  :mod:`controller.planning.lrst_kernel`. ~14 evaluations per swing. Warm start from the previous
   swing of the same limb when it scores better than the default guess.
 """
 
@@ -35,13 +36,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 from controller.errors import PlanningError
 from controller.planning.bezier import basis, control_points
 from controller.planning.ik_kernel import limb_constants
 from controller.planning.limbs import LimbChain
 from controller.planning.lrst_kernel import epigraph_rows, ground_need, path_terms, swing_figures
+from controller.planning.sqp import sqp
 
 _PEAK_GAIN = 1.0 / (basis(np.array([0.5]))[0, 3] + basis(np.array([0.5]))[0, 4])  # P3=P4 raise -> peak
 
@@ -265,11 +266,9 @@ def swing_rates(chain: LimbChain, feet_base_m: np.ndarray, dt_s: float) -> tuple
 class SwingProblem:
     """The LRST problem of one swing: fixed base pose, start and end feet, sampling, weights, limits.
 
-    Solved in epigraph form, which makes the max terms exact: minimise C1 s1 + C2 s2 + C3 s3 subject
-    to s1 >= |dL_lin/dt| and s2 >= |dL_ang/dt| at the samples near the rates' peaks (a set fixed
-    during one SLSQP run, so the problem stays smooth and SLSQP converges in ~10-25 iterations),
-    s3 >= |h_sw - max h|, and the smallest joint-limit slack of each bound >= 0. The gradients are analytic (:meth:`evaluate`: forward mode through the Bezier, the
-    closed-form IK and the momentum rates), checked against finite differences in the tests.
+    Solved in epigraph form, which makes the max terms exact (see the module's docstring and
+    :func:`optimize_swing`). The gradients are analytic (:meth:`evaluate`: forward mode through the
+    Bezier, the closed-form IK and the momentum rates), checked against finite differences in the tests.
     """
 
     def __init__(self, chain: LimbChain, base_pos_m: np.ndarray, base_rot: np.ndarray, start_m: np.ndarray,
@@ -458,35 +457,11 @@ class SwingProblem:
 
 
 _CLEAR_SCALE = 1e3  # clearance rows in mm (the other rows are O(1) too)
-_CLEAR_BAND_M = 3e-3  # samples within this of the ground (or below) are kept as clearance constraints
-_CLEAR_TOL_M = 1e-4  # a left-out sample may dip this far below what the ground needs before it is added
-_PASSES = 4  # SLSQP runs, each with the rate constraints near the current peaks (plus the earlier ones)
-_KEEP = 0.5  # local peaks of a rate at least this fraction of its max are kept as constraints ...
-_HALF_WIDTH = 3  # ... with this many samples either side (fewer constraints: SLSQP's QP costs ~m^2)
-_EPI_TOL = 1e-4  # a left-out sample may exceed the epigraph bound by this fraction before it is added
+_CLEAR_TOL_M = 1e-4  # a swing this little below what the ground needs counts as clear when ranking
+_MAX_STEP_M = 0.03  # no SQP step moves a free control point further than this along any axis
 
 
-def _near_peaks(f: np.ndarray) -> np.ndarray:
-    """Samples within ``_HALF_WIDTH`` of every local maximum of f that is at least ``_KEEP`` of the max."""
-    inner = np.flatnonzero((f[1:-1] >= f[:-2]) & (f[1:-1] >= f[2:])) + 1
-    peaks = np.concatenate([inner, [int(np.argmax(f))]])
-    peaks = peaks[f[peaks] >= _KEEP * f.max()]
-    near = (peaks[:, None] + np.arange(-_HALF_WIDTH, _HALF_WIDTH + 1)).ravel()
-    return np.unique(np.clip(near, 0, len(f) - 1))
-
-
-def _near_ground(c: np.ndarray) -> np.ndarray:
-    """Samples next to every local minimum of the clearance c (mm) that is within the band, and every
-    sample below the ground."""
-    inner = np.flatnonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:])) + 1
-    ends = [k for k in (0, len(c) - 1) if len(c) > 1 and c[k] <= c[k + (1 if k == 0 else -1)]]
-    minima = np.concatenate([inner, np.array(ends, int)])
-    minima = minima[c[minima] < _CLEAR_BAND_M * _CLEAR_SCALE]
-    near = (minima[:, None] + np.arange(-1, 2)).ravel()
-    return np.unique(np.clip(np.concatenate([near, np.flatnonzero(c < 0.0)]), 0, len(c) - 1))
-
-
-def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, max_iter: int = 40,
+def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, max_iter: int = 80,
                    ftol: float = 1e-7) -> LrstResult:
     """Solve the LRST problem; raises PlanningError if no sampled swing stays inside the joint limits.
 
@@ -508,52 +483,32 @@ def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, 
     figs = [problem.figures(x) for x in guesses]
     k0 = min(range(len(guesses)), key=lambda k: rank(figs[k]))
     x0, fig0 = guesses[k0], figs[k0]
+    # the epigraph rows over these scales are O(1) at the start: s1, s2 start near 1
     problem.scale = np.array([max(fig0[0], 1e-9), max(fig0[1], 1e-12), max(problem.w.step_height_m, 1e-6) * 0.01])
     n1 = len(problem.s) - 2
-    c0 = 2 * n1 + 8  # first clearance row
-    v0 = problem._parts(x0)[0]
+    m = 3 * n1 + 8
     w = np.array([problem.w.c1 * problem.scale[0], problem.w.c2 * problem.scale[1], problem.w.c3 * problem.scale[2]])
     grad = np.concatenate([np.zeros(6), w])
-    z = np.concatenate([x0, [v0[:n1].max(), v0[n1:2 * n1].max(), abs(v0[2 * n1]) + 1e-3]])
-    rows = np.zeros(0, int)
-    res = None
-    iterations = 0
-    for _ in range(_PASSES):
-        # constraints kept: the rates around every local peak at the current point, the samples near
-        # (or below) the ground, plus the earlier ones
-        v = problem._parts(z[:6])[0]
-        near_ground = _near_ground(v[c0:])
-        rows = np.union1d(rows, np.concatenate([_near_peaks(v[:n1]), n1 + _near_peaks(v[n1:2 * n1]),
-                                                c0 + near_ground]))
-        idx = np.concatenate([rows[rows < c0], 2 * n1 + np.arange(8), rows[rows >= c0]])
-        sign = np.where(idx < 2 * n1 + 2, -1.0, 1.0)
-        S = np.zeros((len(idx), 3))
-        S[idx < n1, 0] = 1.0
-        S[(idx >= n1) & (idx < 2 * n1), 1] = 1.0
-        S[(idx >= 2 * n1) & (idx < 2 * n1 + 2), 2] = 1.0
-        J = np.zeros((len(idx), 9))
-        J[:, 6:] = S
+    # z = (x, s): c = S s + sign * row(x) >= 0; rates and the height error are bounded by s, the
+    # joint-limit slacks and the clearances by zero
+    sign = np.where(np.arange(m) < 2 * n1 + 2, -1.0, 1.0)
+    S = np.zeros((m, 3))
+    S[:n1, 0] = 1.0
+    S[n1:2 * n1, 1] = 1.0
+    S[2 * n1:2 * n1 + 2, 2] = 1.0
 
-        def cons(zz: np.ndarray, idx=idx, sign=sign, S=S) -> np.ndarray:
-            return S @ zz[6:] + sign * problem._parts(zz[:6])[0][idx]
+    def evaluate(z: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        vals, G = problem._parts(z[:6])
+        Jz = np.empty((m, 9))
+        np.multiply(sign[:, None], G, out=Jz[:, :6])
+        Jz[:, 6:] = S
+        return float(w @ z[6:]), grad, sign * vals + S @ z[6:], Jz
 
-        def cons_jac(zz: np.ndarray, idx=idx, sign=sign, J=J) -> np.ndarray:
-            J[:, :6] = sign[:, None] * problem._parts(zz[:6])[1][idx]
-            return J
-
-        res = minimize(lambda zz: float(w @ zz[6:]), z, jac=lambda zz: grad, method="SLSQP",
-                       constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                       options={"maxiter": max_iter, "ftol": ftol})
-        iterations += int(getattr(res, "nit", 0))
-        if not np.all(np.isfinite(res.x)):
-            break
-        z = np.asarray(res.x, float)
-        v = problem._parts(z[:6])[0]
-        # done when no rate left out exceeds its bound and no sample left out dips into the ground
-        # (the kept ones hold to SLSQP's tolerance)
-        if v[:n1].max() <= z[6] * (1.0 + _EPI_TOL) and v[n1:2 * n1].max() <= z[7] * (1.0 + _EPI_TOL) \
-                and v[c0:].min() >= -_CLEAR_TOL_M * _CLEAR_SCALE:
-            break
+    v0 = problem._parts(x0)[0]
+    z0 = np.concatenate([x0, [v0[:n1].max(), v0[n1:2 * n1].max(), abs(v0[2 * n1]) + 1e-3]])
+    res = sqp(evaluate, z0, max_iter=max_iter, ftol=ftol, max_step=_MAX_STEP_M, step_dims=6)
+    z = res.z
+    iterations = res.iterations
     scored = []
     for x in (z[:6], x0):
         if not np.all(np.isfinite(x)):
@@ -567,5 +522,5 @@ def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, 
     (_, _, cost), (f_lin, f_ang, h, _, clear), best = min(scored, key=lambda r: r[0])
     return LrstResult(points_m=problem.points(best), free_m=best, cost=cost, max_dlin_n=f_lin, max_dang_nm=f_ang,
                       swing_height_m=h, min_clearance_m=clear, evaluations=problem.evaluations,
-                      iterations=iterations, converged=bool(res is not None and res.success),
+                      iterations=iterations, converged=res.converged,
                       time_s=time.perf_counter() - t0)

@@ -1,6 +1,6 @@
 """The LRST cost's inner loop compiled (numba): one swing candidate's sampled figures and their derivatives.
 
-:meth:`controller.planning.lrst.SwingProblem.evaluate` is what SLSQP calls ~20 times per swing; written
+:meth:`controller.planning.lrst.SwingProblem.evaluate` is what the SQP calls ~14 times per swing; written
 as whole-array numpy it is ~150 small operations over (6, 3, 3, N) tangents, and numpy's per-call
 overhead, not arithmetic, set its ~0.9 ms. Here the same formulas run as one loop over the samples
 (forward mode by hand: every value followed by its 6 tangents d/dx_j). The batched numpy evaluation

@@ -23,7 +23,7 @@ from controller.planning.bezier import SwingCurve
 from controller.planning import foothold
 from controller.planning.foothold import resting_height_m, rest_field_m
 from controller.planning.geometry import quat_to_rot
-from controller.planning import figures_kernel, ik_kernel, limbs_kernel, lrst_kernel, md_kernel
+from controller.planning import figures_kernel, ik_kernel, limbs_kernel, lrst_kernel, md_kernel, qp_kernel
 from controller.planning.limbs import RobotTerms
 from controller.planning.lrst import GroundProfile, LrstWeights, SwingProblem, chord_height, optimize_swing
 from controller.planning.momentum import AlphaRule, distribute
@@ -366,6 +366,7 @@ class RampPlanner(_PlannerBase):
         lrst_kernel.warm_up()
         foothold.warm_up()
         md_kernel.warm_up()
+        qp_kernel.warm_up()
 
     def _ground(self, start_m: np.ndarray, end_m: np.ndarray, palm_offsets_m: np.ndarray) -> GroundProfile | None:
         """What the swing from ``start_m`` to ``end_m`` must clear: where the palm would rest on the terrain

@@ -311,3 +311,25 @@ def test_lrst_at_the_configured_sampling_finds_the_optimum_of_twice_as_fine_a_gr
     assert dt >= 0.02
     assert fine.true_cost(coarse.free_m) == pytest.approx(fine.true_cost(ref.free_m), rel=5e-3)
     assert fine.figures(coarse.free_m)[2] == pytest.approx(0.04, abs=2e-3)
+
+
+@pytest.mark.parametrize("limb", ["lh", "rf"])
+def test_no_derivative_free_search_improves_the_lrst_optimum(model, terms, stance, limb):
+    """Nelder-Mead on the paper's cost itself (true maxima over the samples, a swing out of limits
+    priced out), started at the LRST's answer, finds nothing more than 0.1 % lower nearby: the SQP
+    on the epigraph form stops at a real local minimum of the cost it stands for."""
+    from scipy.optimize import minimize
+
+    feet, _ = stance
+    pb = _problem(terms, feet, model.limb_index(limb))
+    res = optimize_swing(pb)
+
+    def cost(x):
+        f_lin, f_ang, h, in_limits, _ = pb.figures(x)
+        return pb.w.c1 * f_lin + pb.w.c2 * f_ang + pb.w.c3 * abs(pb.w.step_height_m - h) + (0.0 if in_limits else 1e3)
+
+    simplex = res.free_m + np.vstack([np.zeros(6), 2e-3 * np.eye(6)])  # 2 mm moves of each coordinate
+    nm = minimize(cost, res.free_m, method="Nelder-Mead",
+                  options={"initial_simplex": simplex, "maxfev": 3000, "xatol": 1e-7, "fatol": 1e-9})
+    assert res.cost == pytest.approx(cost(res.free_m))
+    assert nm.fun >= res.cost * (1.0 - 1e-3)
