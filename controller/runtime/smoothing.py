@@ -3,6 +3,15 @@
 Ruckig (community edition) does not check list lengths or NaN, and ignores position limits; a bad
 input can raise from inside it. So every target is validated and clamped to the joint limits first,
 and every output is checked again before the caller may send it to a motor.
+
+Ruckig smooths the *tracking error*, not the joint state. Handed a moving target as a state to reach
+(position with a velocity), Ruckig plans the time-optimal way to arrive at that state as if it stood
+still there; from just behind it at the same speed that way is to overshoot and come back, and a
+joint 1 mrad behind a 0.6 rad/s target swung 0.11 rad off before it caught up (a walk lost a gripper
+to one such swing). Here the target is taken to move on at its own velocity and acceleration over
+each period, and Ruckig brings the error between the command and it to rest at zero: a plan that
+is itself within the limits comes out unchanged, and a jump in the target (a new plan, a changed
+time scale) is absorbed by a jerk-limited error that dies away.
 """
 
 from __future__ import annotations
@@ -43,7 +52,8 @@ class SmoothingLimits:
 
 
 class JointSmoother:
-    """Online jerk-limited tracking of a moving joint target, one control period per :meth:`update`."""
+    """Online jerk-limited tracking of a moving joint target, one control period per :meth:`update`:
+    Ruckig brings the error to the target (moving on at its own velocity and acceleration) to rest."""
 
     def __init__(self, n_joints: int, period_s: float, limits: SmoothingLimits) -> None:
         if not (np.isfinite(period_s) and period_s > 0):
@@ -60,7 +70,10 @@ class JointSmoother:
         self._otg = Ruckig(n_joints, period_s)
         self._inp = InputParameter(n_joints)
         self._out = OutputParameter(n_joints)
+        self.period_s = float(period_s)
         self._inp.synchronization = Synchronization.No  # each joint tracks its own target as fast as allowed
+        zero = [0.0] * n_joints
+        self._inp.target_position, self._inp.target_velocity, self._inp.target_acceleration = zero, zero, zero
         self._inp.max_velocity = [limits.max_velocity_rad_s] * n_joints
         self._inp.max_acceleration = [limits.max_acceleration_rad_s2] * n_joints
         self._inp.max_jerk = [limits.max_jerk_rad_s3] * n_joints
@@ -79,18 +92,17 @@ class JointSmoother:
         vmax = self.limits.max_velocity_rad_s
         clip_into(vel, -vmax, vmax, self.velocity_rad_s)
         self.acceleration_rad_s2[:] = 0.0
-        self._inp.current_position = self.position_rad.tolist()
-        self._inp.current_velocity = self.velocity_rad_s.tolist()
-        self._inp.current_acceleration = [0.0] * self.n
 
     def update(self, target_rad: np.ndarray, target_vel_rad_s: np.ndarray | None = None,
                target_acc_rad_s2: np.ndarray | None = None) -> np.ndarray:
         """Advance one period toward the target; returns the new (smoothed, in-limits) position.
 
-        Give the target's velocity and acceleration when following a plan: Ruckig then tracks it to
-        ~1e-4 rad, while a moving target given with zero acceleration lags by a large fraction of its
-        motion. The target is clamped into the joint limits (and its velocity and acceleration to the
-        limits) before Ruckig sees it. Raises SmoothingError for the wrong length or NaN/inf.
+        Give the target's velocity and acceleration when following a plan: a plan inside the limits is
+        then reproduced exactly, while a moving target given with zero acceleration lags. The target is
+        clamped into the joint limits (and its velocity and acceleration to the limits) first. The
+        command's jerk stays within the limit; its velocity and acceleration within theirs, or within
+        110 % of them while an error is corrected under a target that itself rides its limit. Raises
+        SmoothingError for the wrong length or NaN/inf.
         """
         target = self._checked(target_rad, "target position")
         clip_into(target, self.limits.lower_rad, self.limits.upper_rad, self._target)
@@ -109,28 +121,37 @@ class JointSmoother:
             clip_into(self._checked(target_acc_rad_s2, "target acceleration"), -amax, amax, self._target_acc)
         pinned = (self._target <= self.limits.lower_rad) | (self._target >= self.limits.upper_rad)
         self._target_acc[pinned] = 0.0
-        # a target state must lie inside the limits with its acceleration ramped by the jerk limit:
-        # |v| + a^2 / (2 j) <= v_max (accelerating, it would pass v_max after the target; decelerating,
-        # it was above v_max just before it). Ruckig refuses such a target, so scale the acceleration down.
+        # a target state a jerk-limited command can reach and stay in the limits after: |v| + a^2 / (2 j)
+        # <= v_max (accelerating, it would pass v_max after the target; decelerating, it was above
+        # v_max just before it), so scale the acceleration down where it is not
         jmax = self.limits.max_jerk_rad_s3
-        headroom = np.sqrt(2.0 * jmax * np.maximum(vmax - np.abs(self._target_vel), 0.0)) * (1.0 - 1e-9)
+        headroom = np.sqrt(2.0 * jmax * np.maximum(vmax - np.abs(self._target_vel), 0.0))
         clip_into(self._target_acc, -headroom, headroom, self._target_acc)
-        self._inp.target_position = self._target.tolist()
-        self._inp.target_velocity = self._target_vel.tolist()
-        self._inp.target_acceleration = self._target_acc.tolist()
+        # the error to the target, with the target taken one period back along its own velocity and
+        # acceleration (so a target that moves as it says it moves adds no error)
+        dt = self.period_s
+        tp, tv, ta = self._target, self._target_vel, self._target_acc
+        self._inp.current_position = (self.position_rad - (tp - tv * dt + 0.5 * dt * dt * ta)).tolist()
+        self._inp.current_velocity = (self.velocity_rad_s - (tv - ta * dt)).tolist()
+        self._inp.current_acceleration = (self.acceleration_rad_s2 - ta).tolist()
+        # the error's limits are the command's less what the target already uses, but never under a
+        # tenth of them (a target riding its limit must still leave room to correct an error)
+        self._inp.max_velocity = np.maximum(vmax - tv, 0.1 * vmax).tolist()
+        self._inp.min_velocity = np.minimum(-vmax - tv, -0.1 * vmax).tolist()
+        self._inp.max_acceleration = np.maximum(amax - ta, 0.1 * amax).tolist()
+        self._inp.min_acceleration = np.minimum(-amax - ta, -0.1 * amax).tolist()
         try:
             result = self._otg.update(self._inp, self._out)
         except (RuckigError, RuntimeError, ValueError) as exc:  # ValueError: codes the enum lacks
             raise SmoothingError(f"Ruckig rejected the target: {exc}") from exc
         if result not in (Result.Working, Result.Finished):
             raise SmoothingError(f"Ruckig failed with {result}")
-        new_pos = np.asarray(self._out.new_position)
-        if not all_finite(new_pos):
+        err_pos = np.asarray(self._out.new_position)
+        if not all_finite(err_pos):
             raise SmoothingError("Ruckig produced a non-finite position")
-        clip_into(new_pos, self.limits.lower_rad, self.limits.upper_rad, self.position_rad)
-        self.velocity_rad_s[:] = self._out.new_velocity
-        self.acceleration_rad_s2[:] = self._out.new_acceleration
-        self._out.pass_to_input(self._inp)
+        clip_into(tp + err_pos, self.limits.lower_rad, self.limits.upper_rad, self.position_rad)
+        np.add(tv, self._out.new_velocity, out=self.velocity_rad_s)
+        np.add(ta, self._out.new_acceleration, out=self.acceleration_rad_s2)
         return self.position_rad
 
     def _checked(self, values: np.ndarray, what: str) -> np.ndarray:

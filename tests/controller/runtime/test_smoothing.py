@@ -54,23 +54,97 @@ def sine_plan():
             -0.3 * w * w * np.sin(w * t)[:, None] * ones)
 
 
-def test_a_smooth_plan_within_the_limits_is_followed_closely():
+def test_a_smooth_plan_within_the_limits_is_followed_exactly():
     plan, vel, acc = sine_plan()
     s = JointSmoother(3, DT, LIM)
     s.reset(plan[0], vel[0])
     out = np.array([s.update(p, v, a).copy() for p, v, a in zip(plan[1:], vel[1:], acc[1:])])
-    assert np.max(np.abs(out - plan[1:])) < 1e-3
+    assert np.max(np.abs(out - plan[1:])) < 1e-6
 
 
-def test_a_moving_target_without_its_acceleration_is_tracked_poorly():
-    """Why the controller hands Ruckig the plan's acceleration: without it the same plan lags by ~0.2 rad."""
+def test_a_moving_target_without_its_acceleration_lags_a_little():
+    """Without the plan's acceleration the command still follows (its velocity carries it), a few
+    mrad behind where the plan accelerates: the controller hands the smoother the acceleration too."""
     plan, vel, _ = sine_plan()
     s = JointSmoother(3, DT, LIM)
     s.reset(plan[0], vel[0])
     out = np.array([s.update(p, v).copy() for p, v in zip(plan[1:], vel[1:])])
-    assert np.max(np.abs(out - plan[1:])) > 0.05
+    assert 1e-4 < np.max(np.abs(out - plan[1:])) < 5e-3
+
+
+def _derivatives(pos):
+    vel = np.diff(pos, axis=0) / DT
+    acc = np.diff(vel, axis=0) / DT
+    return vel, acc, np.diff(acc, axis=0) / DT
+
+
+def test_a_joint_just_behind_a_moving_target_closes_the_gap_without_swinging_past():
+    """1 mrad behind a target moving at 0.6 rad/s (the case a walk met at the end of a swing): the
+    error only shrinks. Chasing the target as a state to reach, Ruckig's time-optimal way from there
+    overshoots and comes back, and the joint swung ~0.11 rad off the plan."""
+    t = np.arange(0.0, 0.6, DT)
+    p = 0.44 + 0.62 * t - 0.47 * t * t - 5.0 / 6.0 * t ** 3
+    v = 0.62 - 0.94 * t - 2.5 * t * t
+    a = -0.94 - 5.0 * t
+    lim = SmoothingLimits(4.8, 10.0, 100.0, np.full(1, -3.0), np.full(1, 3.0))
+    s = JointSmoother(1, DT, lim)
+    s.reset(np.array([p[0] - 1e-3]), np.array([v[0]]))
+    out = np.array([s.update(p[k:k + 1], v[k:k + 1], a[k:k + 1])[0] for k in range(1, len(t))])
+    err = np.abs(out - p[1:])
+    assert err.max() <= 1e-3 + 1e-9
+    assert err[-1] < 1e-9
+    _, _, jerk = _derivatives(np.concatenate([[p[0] - 1e-3], out]))
+    assert np.abs(jerk).max() <= 100.0 * 1.05
+
+
+def test_a_jump_in_a_moving_target_is_absorbed_within_the_limits():
+    """Mid-plan the target jumps by 0.2 rad (a new plan that does not start where the old one ends):
+    the command stays jerk-, acceleration- and velocity-limited and then runs on the new plan."""
+    plan, vel, acc = sine_plan()
+    plan = plan.copy()
+    plan[500:] += 0.2
+    s = JointSmoother(3, DT, LIM)
+    s.reset(plan[0], vel[0])
+    out = np.array([s.update(p, v, a).copy() for p, v, a in zip(plan[1:], vel[1:], acc[1:])])
+    v_out, a_out, j_out = _derivatives(np.vstack([plan[:1], out]))
+    assert np.abs(v_out).max() <= 2.0 * 1.01
+    assert np.abs(a_out).max() <= 10.0 * 1.02
+    assert np.abs(j_out).max() <= 100.0 * 1.05
+    assert np.abs(out[-200:] - plan[-200:]).max() < 1e-6
 
 
 def test_invalid_limits_are_refused():
     with pytest.raises(SmoothingError, match="max_jerk"):
         JointSmoother(3, DT, SmoothingLimits(2.0, 10.0, 0.0, np.full(3, -1.0), np.full(3, 1.0)))
+
+
+def test_random_jumping_targets_never_fail_and_stay_jerk_limited():
+    """Targets that jump every 80 ms to random states (any velocity and acceleration within the
+    limits, many riding them) and move on as their state says: Ruckig never refuses, the command stays
+    in the box and jerk-limited; its velocity may pass the limit while it corrects a jump under a target
+    already moving near that limit, by at most ~30 % (the guard's per-cycle step limit stays the hard
+    cap), its acceleration by at most 10 %."""
+    rng = np.random.default_rng(11)
+    s = JointSmoother(3, DT, LIM)
+    s.reset(np.zeros(3))
+    out = []
+    for k in range(3000):
+        if k % 40 == 0:  # a jump to a new state, then the target moves as its state says
+            p = rng.uniform(-1.2, 1.2, 3)
+            v = rng.choice([-2.0, 2.0, 0.0], 3) * rng.uniform(0.0, 1.0, 3)
+            a = rng.choice([-10.0, 10.0], 3) * rng.uniform(0.5, 1.0, 3)
+        p = p + v * DT + 0.5 * a * DT * DT
+        v = v + a * DT
+        a = np.where(np.abs(v) >= 2.0, 0.0, a)
+        v = np.clip(v, -2.0, 2.0)
+        out.append(s.update(p, v, a).copy())
+    pos = np.array(out)
+    vel, acc, jerk = _derivatives(pos)
+    assert np.all(pos >= -1.0) and np.all(pos <= 1.0)
+    # where the box clamps the command, its stop is the box's, not the smoother's: judge the rest
+    free = np.abs(pos) < 1.0 - 1e-9
+    free3 = free[:-2] & free[1:-1] & free[2:]
+    free4 = free3[:-1] & free[3:]
+    assert np.abs(vel).max() <= 2.0 * 1.3
+    assert np.abs(acc[free3]).max() <= 10.0 * 1.1 * 1.02
+    assert np.abs(jerk[free4]).max() <= 100.0 * 1.05
