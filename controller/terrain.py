@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from controller.errors import AstroclimbError
 
@@ -81,11 +82,13 @@ class HeightMap:
         return ix, iy, fx - ix, fy - iy
 
     def height(self, x_m: np.ndarray | float, y_m: np.ndarray | float) -> np.ndarray:
-        """Bilinear height at (x, y)."""
-        ix, iy, tx, ty = self._cell(x_m, y_m)
-        z = self.z_m
-        return ((1 - tx) * (1 - ty) * z[ix, iy] + tx * (1 - ty) * z[ix + 1, iy]
-                + (1 - tx) * ty * z[ix, iy + 1] + tx * ty * z[ix + 1, iy + 1])
+        """Bilinear height at (x, y) (any broadcastable shapes; compiled: the planner asks for ~10^4
+        points per step, where numpy's dozen whole-array passes cost ~0.3 ms a call)."""
+        x, y = np.broadcast_arrays(np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float))
+        out = np.empty(x.shape)
+        _bilinear(self.z_m, float(self.origin_m[0]), float(self.origin_m[1]), float(self.resolution_m),
+                  np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(y).reshape(-1), out.reshape(-1))
+        return out if out.ndim else out[()]
 
     def normal(self, x_m: np.ndarray | float, y_m: np.ndarray | float) -> np.ndarray:
         """Unit upward normal of the bilinear surface at (x, y)."""
@@ -116,3 +119,17 @@ class HeightMap:
             raise TerrainError(f"{path}: {exc}") from exc
         except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
             raise TerrainError(f"{path}: cannot read height map ({exc})") from exc
+
+
+@njit(cache=True)
+def _bilinear(z, x0, y0, res, xs, ys, out):  # pragma: no cover
+    """out[k] = the bilinear interpolation of grid z at (xs[k], ys[k]), clamped to the grid's edge."""
+    nx, ny = z.shape
+    for k in range(xs.shape[0]):
+        fx = min(max((xs[k] - x0) / res, 0.0), nx - 1.0)
+        fy = min(max((ys[k] - y0) / res, 0.0), ny - 1.0)
+        ix = min(int(np.floor(fx)), nx - 2)
+        iy = min(int(np.floor(fy)), ny - 2)
+        tx, ty = fx - ix, fy - iy
+        out[k] = ((1.0 - tx) * (1.0 - ty) * z[ix, iy] + tx * (1.0 - ty) * z[ix + 1, iy]
+                  + (1.0 - tx) * ty * z[ix, iy + 1] + tx * ty * z[ix + 1, iy + 1])
