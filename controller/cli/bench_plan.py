@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
             if rep == 0:  # the plans are the same every repeat: the figures come from the first
                 b = base.plan(start, limb)
                 steps.append({"limb": limb, "lrst_time_s": r.figures.lrst_time_s,
+                              "lrst_evaluations": r.figures.lrst_evaluations,
                               "plan_time_s": r.figures.plan_time_s, "baseline_plan_time_s": b.figures.plan_time_s,
                               "dlin_ramp_n": r.figures.max_dlin_n, "dlin_baseline_n": b.figures.max_dlin_n,
                               "dang_ramp_nm": r.figures.max_dang_nm, "dang_baseline_nm": b.figures.max_dang_nm,
@@ -104,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         "terrain": source, "seed": seed, "steps_planned": len(steps),
         "repeats": len(plan_times),
         "lrst_time_median_s": float(np.median(lrst_times)), "lrst_time_max_s": float(np.max(lrst_times)),
+        "lrst_evaluations_median": float(np.median(col("lrst_evaluations"))),
         "plan_time_median_s": float(np.median(plan_times)), "plan_time_max_s": float(np.max(plan_times)),
         "plan_time_median_per_repeat_s": [float(np.median(t)) for t in plan_times],
         "lrst_time_median_per_repeat_s": [float(np.median(t)) for t in lrst_times],
@@ -130,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
                          f"{s['swing_height_m'] * 1e3:11.1f}{s['min_gia_margin']:10.3f}{s['collision_lift_m'] * 1e3:9.1f}")
         per = ", ".join(f"{t * 1e3:.1f}" for t in r["plan_time_median_per_repeat_s"])
         lines.append(f"over {r['repeats']} repeats (times above: the first): LRST time median "
-                     f"{r['lrst_time_median_s'] * 1e3:.1f} ms, max {r['lrst_time_max_s'] * 1e3:.1f} ms; "
+                     f"{r['lrst_time_median_s'] * 1e3:.1f} ms, max {r['lrst_time_max_s'] * 1e3:.1f} ms "
+                     f"({r['lrst_evaluations_median']:.0f} cost evaluations a swing, median); "
                      f"step plan median {r['plan_time_median_s'] * 1e3:.1f} ms, max {r['plan_time_max_s'] * 1e3:.1f} ms "
                      f"(per repeat: {per} ms); machine probe {r['machine_probe_s'] * 1e3:.2f} ms (compare runs by it)")
         lines.append(f"peak dL_lin/dt RAMP/baseline {r['peak_dlin_ratio']:.3f}, dL_ang/dt {r['peak_dang_ratio']:.3f}; "

@@ -168,6 +168,7 @@ class _Swing:
     path: np.ndarray
     alpha: np.ndarray
     lrst_time_s: float = 0.0
+    lrst_evaluations: int = 0
 
 
 class _PlannerBase(ABC):
@@ -250,7 +251,8 @@ class _PlannerBase(ABC):
         f_lin, f_ang, gia = self._figures(swing_traj, bm_traj, feet, new_feet, i)
         height = float(chord_height(sw.path, feet[i], foothold, np.linspace(0, 1, len(sw.path)))[0].max())
         figures = PlanFigures(max_dlin_n=f_lin, max_dang_nm=f_ang, swing_height_m=height, min_gia_margin=gia,
-                              alpha=sw.alpha, lrst_time_s=sw.lrst_time_s, plan_time_s=time.perf_counter() - t0)
+                              alpha=sw.alpha, lrst_time_s=sw.lrst_time_s, lrst_evaluations=sw.lrst_evaluations,
+                              plan_time_s=time.perf_counter() - t0)
         return StepPlan(limb=limb, start=start, swing=swing_traj, base_move=bm_traj, end=end,
                         foothold_world_m=foothold, swing_path_world_m=sw.path, plane_point_m=plane.point_m,
                         plane_normal=plane.normal, collision_lift_m=lift, figures=figures)
@@ -421,7 +423,8 @@ class RampPlanner(_PlannerBase):
         pos[0], quat[0] = start.base_pos_m, start.base_quat_xyzw
         joints[0] = start.joints_rad
         alpha = np.interp(t, t_md, md.alpha)
-        return _Swing(joints=joints, base_pos=pos, base_quat=quat, path=path, alpha=alpha, lrst_time_s=res.time_s)
+        return _Swing(joints=joints, base_pos=pos, base_quat=quat, path=path, alpha=alpha, lrst_time_s=res.time_s,
+                      lrst_evaluations=res.evaluations)
 
 
 class BaselinePlanner(_PlannerBase):

@@ -72,6 +72,7 @@ class PlanFigures:
     min_gia_margin: float  # predicted, m/s^2
     alpha: np.ndarray = field(default_factory=lambda: np.zeros(0))  # momentum distribution factor per swing sample
     lrst_time_s: float = 0.0  # time spent optimizing the swing
+    lrst_evaluations: int = 0  # LRST cost evaluations (each with its derivatives) spent on it
     plan_time_s: float = 0.0  # time spent planning the whole step
 
 

@@ -17,3 +17,6 @@ def test_bench_plan_reports_the_paper_gait_figures_and_times_over_repeats(capsys
     assert abs(out["swing_height_m"] - 0.04) < 0.002  # the paper's step height, within the 2 mm
     assert out["peak_dlin_ratio"] < 1.0  # LRST lowers the peak momentum change against the baseline
     assert out["min_gia_margin"] > 0.0
+    # far fewer cost evaluations than the public C++ code's derivative-free search (71 to 1000)
+    assert 1 <= out["lrst_evaluations_median"] <= 40
+    assert all(s["lrst_evaluations"] >= 1 for s in out["steps"])
