@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
 from controller.errors import AstroclimbError
@@ -83,6 +84,15 @@ class JointSmoother:
         self._target = np.zeros(n_joints)
         self._target_vel = np.zeros(n_joints)
         self._target_acc = np.zeros(n_joints)
+        self._buf = np.zeros(n_joints)  # scratch: the loop allocates little
+        self._zeros = np.zeros(n_joints)
+        self._lower = np.ascontiguousarray(limits.lower_rad, dtype=float)
+        self._upper = np.ascontiguousarray(limits.upper_rad, dtype=float)
+        self._err = np.zeros((7, n_joints))  # error state (p, v, a) and its limits (v+, v-, a+, a-)
+        _error_state(self._zeros, self._zeros, self._zeros, self.position_rad, self.velocity_rad_s,
+                     self.acceleration_rad_s2, self._lower, self._upper, 1.0,
+                     1.0, 1.0, 1.0, self._target.copy(), self._target_vel.copy(), self._target_acc.copy(),
+                     self._err.copy())  # load (or compile) the kernel now, not on the first cycle
 
     def reset(self, position_rad: np.ndarray, velocity_rad_s: np.ndarray | None = None) -> None:
         """Start from a measured state (at rest unless a velocity is given); position clamped to the limits."""
@@ -105,60 +115,75 @@ class JointSmoother:
         SmoothingError for the wrong length or NaN/inf.
         """
         target = self._checked(target_rad, "target position")
-        clip_into(target, self.limits.lower_rad, self.limits.upper_rad, self._target)
-        vmax = self.limits.max_velocity_rad_s
-        if target_vel_rad_s is None:
-            self._target_vel[:] = 0.0
-        else:
-            clip_into(self._checked(target_vel_rad_s, "target velocity"), -vmax, vmax, self._target_vel)
-        # no feed-forward velocity toward a limit the target is pinned at
-        self._target_vel[(self._target <= self.limits.lower_rad) & (self._target_vel < 0)] = 0.0
-        self._target_vel[(self._target >= self.limits.upper_rad) & (self._target_vel > 0)] = 0.0
-        amax = self.limits.max_acceleration_rad_s2
-        if target_acc_rad_s2 is None:
-            self._target_acc[:] = 0.0
-        else:
-            clip_into(self._checked(target_acc_rad_s2, "target acceleration"), -amax, amax, self._target_acc)
-        pinned = (self._target <= self.limits.lower_rad) | (self._target >= self.limits.upper_rad)
-        self._target_acc[pinned] = 0.0
-        # a target state a jerk-limited command can reach and stay in the limits after: |v| + a^2 / (2 j)
-        # <= v_max (accelerating, it would pass v_max after the target; decelerating, it was above
-        # v_max just before it), so scale the acceleration down where it is not
-        jmax = self.limits.max_jerk_rad_s3
-        headroom = np.sqrt(2.0 * jmax * np.maximum(vmax - np.abs(self._target_vel), 0.0))
-        clip_into(self._target_acc, -headroom, headroom, self._target_acc)
-        # the error to the target, with the target taken one period back along its own velocity and
-        # acceleration (so a target that moves as it says it moves adds no error)
-        dt = self.period_s
-        tp, tv, ta = self._target, self._target_vel, self._target_acc
-        self._inp.current_position = (self.position_rad - (tp - tv * dt + 0.5 * dt * dt * ta)).tolist()
-        self._inp.current_velocity = (self.velocity_rad_s - (tv - ta * dt)).tolist()
-        self._inp.current_acceleration = (self.acceleration_rad_s2 - ta).tolist()
-        # the error's limits are the command's less what the target already uses, but never under a
-        # tenth of them (a target riding its limit must still leave room to correct an error)
-        self._inp.max_velocity = np.maximum(vmax - tv, 0.1 * vmax).tolist()
-        self._inp.min_velocity = np.minimum(-vmax - tv, -0.1 * vmax).tolist()
-        self._inp.max_acceleration = np.maximum(amax - ta, 0.1 * amax).tolist()
-        self._inp.min_acceleration = np.minimum(-amax - ta, -0.1 * amax).tolist()
+        vel = self._zeros if target_vel_rad_s is None else self._checked(target_vel_rad_s, "target velocity")
+        acc = self._zeros if target_acc_rad_s2 is None else self._checked(target_acc_rad_s2, "target acceleration")
+        lim, e = self.limits, self._err
+        _error_state(target, vel, acc, self.position_rad, self.velocity_rad_s, self.acceleration_rad_s2,
+                     self._lower, self._upper, lim.max_velocity_rad_s, lim.max_acceleration_rad_s2,
+                     lim.max_jerk_rad_s3, self.period_s, self._target, self._target_vel, self._target_acc, e)
+        inp = self._inp
+        inp.current_position, inp.current_velocity, inp.current_acceleration = e[0].tolist(), e[1].tolist(), e[2].tolist()
+        inp.max_velocity, inp.min_velocity = e[3].tolist(), e[4].tolist()
+        inp.max_acceleration, inp.min_acceleration = e[5].tolist(), e[6].tolist()
         try:
             result = self._otg.update(self._inp, self._out)
         except (RuckigError, RuntimeError, ValueError) as exc:  # ValueError: codes the enum lacks
             raise SmoothingError(f"Ruckig rejected the target: {exc}") from exc
         if result not in (Result.Working, Result.Finished):
             raise SmoothingError(f"Ruckig failed with {result}")
-        err_pos = np.asarray(self._out.new_position)
-        if not all_finite(err_pos):
+        b = self._buf
+        b[:] = self._out.new_position
+        if not all_finite(b):
             raise SmoothingError("Ruckig produced a non-finite position")
-        clip_into(tp + err_pos, self.limits.lower_rad, self.limits.upper_rad, self.position_rad)
-        np.add(tv, self._out.new_velocity, out=self.velocity_rad_s)
-        np.add(ta, self._out.new_acceleration, out=self.acceleration_rad_s2)
+        b += self._target
+        clip_into(b, self.limits.lower_rad, self.limits.upper_rad, self.position_rad)
+        self.velocity_rad_s[:] = self._out.new_velocity
+        self.velocity_rad_s += self._target_vel
+        self.acceleration_rad_s2[:] = self._out.new_acceleration
+        self.acceleration_rad_s2 += self._target_acc
         return self.position_rad
 
     def _checked(self, values: np.ndarray, what: str) -> np.ndarray:
-        arr = np.asarray(values, dtype=float)
+        """(n,) float64, contiguous and writeable (one compiled kernel type: no compile mid-loop)."""
+        arr = np.ascontiguousarray(values, dtype=float)
+        if not arr.flags.writeable:
+            arr = arr.copy()
         if arr.shape != (self.n,):
             raise SmoothingError(f"{what}: expected {self.n} values, got shape {arr.shape}")
         if not all_finite(arr):
             bad = np.flatnonzero(~np.isfinite(arr)).tolist()
             raise SmoothingError(f"{what}: non-finite value at joint index {bad}")
         return arr
+
+
+@njit(cache=True)
+def _error_state(target, vel, acc, pos, cur_vel, cur_acc, lower, upper, vmax, amax, jmax, dt, tp, tv, ta, err
+                 ):  # pragma: no cover
+    """The target clamped into the limits (tp, tv, ta), and Ruckig's input err (7, n): the command's
+    error to that target taken one period back along its own velocity and acceleration (p, v, a), and
+    the error's velocity and acceleration limits (max, min), which are the command's less what the
+    target already uses, never under a tenth of them (a target riding its limit must still leave
+    room to correct an error). One compiled pass: as two dozen numpy calls on 12 values it was ~40 us
+    of the loop's cycle."""
+    for k in range(target.shape[0]):
+        p = min(max(target[k], lower[k]), upper[k])
+        v = min(max(vel[k], -vmax), vmax)
+        a = min(max(acc[k], -amax), amax)
+        # no feed-forward toward a limit the target is pinned at
+        if (p <= lower[k] and v < 0.0) or (p >= upper[k] and v > 0.0):
+            v = 0.0
+        if p <= lower[k] or p >= upper[k]:
+            a = 0.0
+        # a target state a jerk-limited command can reach and stay in the limits after: |v| + a^2 / (2 j)
+        # <= v_max (accelerating, it would pass v_max after the target; decelerating, it was above
+        # v_max just before it), so the acceleration is scaled down where it is not
+        room = np.sqrt(2.0 * jmax * max(vmax - abs(v), 0.0))
+        a = min(max(a, -room), room)
+        tp[k], tv[k], ta[k] = p, v, a
+        err[0, k] = pos[k] - (p - v * dt + 0.5 * a * dt * dt)
+        err[1, k] = cur_vel[k] - (v - a * dt)
+        err[2, k] = cur_acc[k] - a
+        err[3, k] = max(vmax - v, 0.1 * vmax)
+        err[4, k] = -max(vmax + v, 0.1 * vmax)
+        err[5, k] = max(amax - a, 0.1 * amax)
+        err[6, k] = -max(amax + a, 0.1 * amax)

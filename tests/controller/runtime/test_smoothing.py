@@ -148,3 +148,16 @@ def test_random_jumping_targets_never_fail_and_stay_jerk_limited():
     assert np.abs(vel).max() <= 2.0 * 1.3
     assert np.abs(acc[free3]).max() <= 10.0 * 1.1 * 1.02
     assert np.abs(jerk[free4]).max() <= 100.0 * 1.05
+
+
+def test_read_only_and_strided_targets_are_taken_like_any_other():
+    """A target handed as a read-only or strided view (a slice of a plan) smooths like a copy of it."""
+    plan, vel, acc = sine_plan()
+    a, b = JointSmoother(3, DT, LIM), JointSmoother(3, DT, LIM)
+    a.reset(plan[0], vel[0])
+    b.reset(plan[0], vel[0])
+    wide = np.repeat(plan, 2, axis=1)  # every other column is the plan: a strided view
+    for k in range(1, 50):
+        ro = plan[k].copy()
+        ro.flags.writeable = False
+        np.testing.assert_array_equal(a.update(ro, vel[k], acc[k]), b.update(wide[k, ::2], vel[k], acc[k]))
