@@ -41,12 +41,11 @@ import numpy as np
 from controller.backend import N_JOINTS, Command, GripperCommand, GripperState, RobotState
 from controller.config import Config
 from drivers.dynamixel import protocol as proto
-from drivers.dynamixel.models import (A_PER_CURRENT_UNIT, MODELS, RAD_PER_TICK, RAD_S_PER_UNIT, OperatingMode,
-                                      a_to_current)
+from drivers.dynamixel.models import A_PER_CURRENT_UNIT, MODELS, RAD_PER_TICK, RAD_S_PER_UNIT, OperatingMode
 from drivers.dynamixel.protocol import Instruction, Packet
 from drivers.gripper import GripperLogic
 from drivers.mit_can import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, SET_ZERO
-from drivers.setup import LIMBS, GripperSetup, HardwareSetup, JointSetup, parse_hardware
+from drivers.setup import LIMBS, GripperSetup, HardwareSetup, parse_hardware
 from hil.bno055_device import Bno055Device
 from hil.dynamixel_chain import DynamixelChain, EmulatedServo
 from hil.faults import ActiveFault, FaultSpec

@@ -40,14 +40,13 @@ import signal
 import socket
 import struct
 import threading
-import time
 import traceback
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from controller.backend import (N_JOINTS, N_LIMBS, BackendError, Command, GripperCommand, GripperState,
+from controller.backend import (N_JOINTS, BackendError, Command, GripperCommand, GripperState,
                                 ImuSample, RobotState)
 from controller.terrain import HeightMap
 from sim.backend import ImuParams, SimBackend, validate_command

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pinocchio as pin
-import pytest
 
 
 def test_base_block_carries_the_total_mass(model):

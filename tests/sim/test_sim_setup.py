@@ -1,6 +1,5 @@
 """build_sim: the validated config mapped onto the simulator's own parameters."""
 
-import dataclasses
 
 import numpy as np
 import pytest
