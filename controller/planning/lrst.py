@@ -506,7 +506,11 @@ def optimize_swing(problem: SwingProblem, warm_start: np.ndarray | None = None, 
 
     v0 = problem._parts(x0)[0]
     z0 = np.concatenate([x0, [v0[:n1].max(), v0[n1:2 * n1].max(), abs(v0[2 * n1]) + 1e-3]])
-    res = sqp(evaluate, z0, max_iter=max_iter, ftol=ftol, max_step=_MAX_STEP_M, step_dims=6)
+    try:
+        res = sqp(evaluate, z0, max_iter=max_iter, ftol=ftol, max_step=_MAX_STEP_M, step_dims=6)
+    except PlanningError as exc:
+        raise PlanningError(f"{problem.chain.limb}: LRST from {np.round(problem.start, 4).tolist()} to "
+                            f"{np.round(problem.end, 4).tolist()} m: {exc}") from exc
     z = res.z
     iterations = res.iterations
     scored = []

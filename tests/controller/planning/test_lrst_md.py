@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from controller.errors import PlanningError
 from controller.planning.baseline import baseline_swing
 from controller.planning.geometry import quat_to_rot
 from controller.planning.limbs import RobotTerms
@@ -333,3 +334,13 @@ def test_no_derivative_free_search_improves_the_lrst_optimum(model, terms, stanc
                   options={"initial_simplex": simplex, "maxfev": 3000, "xatol": 1e-7, "fatol": 1e-9})
     assert res.cost == pytest.approx(cost(res.free_m))
     assert nm.fun >= res.cost * (1.0 - 1e-3)
+
+
+def test_a_swing_problem_with_a_non_finite_foothold_is_refused_naming_the_limb(model, terms, stance):
+    feet, _ = stance
+    i = model.limb_index("rh")
+    w = LrstWeights(7.0, 1.75, 30.0, 0.04)
+    pb = SwingProblem(terms.chains[i], np.zeros(3), np.eye(3), feet[i], np.array([np.nan, 0.0, 0.0]), 1.75, 0.02,
+                      w, MARGIN)
+    with pytest.raises(PlanningError, match="rh: LRST from"):
+        optimize_swing(pb)
