@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from controller.errors import AstroclimbError
+from controller.kernel_arrays import kernel_array
 
 
 class TerrainError(AstroclimbError):
@@ -52,6 +53,7 @@ class HeightMap:
             raise TerrainError("height map holds non-finite heights")
         if not (np.isfinite(self.resolution_m) and self.resolution_m > 0):
             raise TerrainError(f"height map resolution must be > 0 m, got {self.resolution_m}")
+        object.__setattr__(self, "z_m", kernel_array(z))  # as the height kernel takes it (a copy only if needed)
 
     @classmethod
     def centred(cls, z_m: np.ndarray, resolution_m: float) -> "HeightMap":
@@ -87,7 +89,7 @@ class HeightMap:
         x, y = np.broadcast_arrays(np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float))
         out = np.empty(x.shape)
         _bilinear(self.z_m, float(self.origin_m[0]), float(self.origin_m[1]), float(self.resolution_m),
-                  np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(y).reshape(-1), out.reshape(-1))
+                  kernel_array(x).reshape(-1), kernel_array(y).reshape(-1), out.reshape(-1))
         return out if out.ndim else out[()]
 
     def normal(self, x_m: np.ndarray | float, y_m: np.ndarray | float) -> np.ndarray:

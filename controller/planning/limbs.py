@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.errors import ModelError
+from controller.kernel_arrays import kernel_array
 from controller.robot.describe import JOINT_ROLES, LIMBS
 from controller.robot.model import RobotModel
 from controller.planning.ik_kernel import limb_constants
@@ -81,7 +82,7 @@ class LimbChain:
     # ------------------------------------------------------------------ kinematics
     def kinematics(self, theta: np.ndarray) -> LimbKinematics:
         """Foot, Jacobian and inertia terms at the (N, 3) joint angles (compiled: :mod:`.limbs_kernel`)."""
-        th = np.ascontiguousarray(np.atleast_2d(np.asarray(theta, dtype=float)))
+        th = kernel_array(np.atleast_2d(np.asarray(theta, dtype=float)))
         foot, J, H_bm, H_b, mm = chain_terms(th, self.place_R, self.place_t, self.local_axes, self.lever,
                                              self.mass, self.local_inertia, self.foot_t)
         return LimbKinematics(theta=th, foot=foot, J=J, H_bm=H_bm, H_b=H_b, mass_moment=mm)

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.errors import PlanningError
+from controller.kernel_arrays import kernel_array
 from controller.planning.bezier import basis, control_points
 from controller.planning.ik_kernel import limb_constants
 from controller.planning.limbs import LimbChain
@@ -100,15 +101,20 @@ class GroundProfile:
     palm_radius_m: float = 0.0
     palm_offsets_m: np.ndarray | None = None  # (2, 3) world; None: the tibia stands vertical
 
+    def kernel_fields(self) -> tuple:
+        """The profile as :func:`controller.planning.lrst_kernel.ground_need` takes it, after the points:
+        grid origin, step, rest heights, clearance, end feet, ramp, sunk ends, palm radius and the two
+        ends' palm offsets (a vertical tibia's where none are given)."""
+        offsets = (np.tile([0.0, 0.0, self.palm_radius_m], (2, 1)) if self.palm_offsets_m is None
+                   else self.palm_offsets_m)
+        return (float(self.x0_m), float(self.y0_m), float(self.step_m), kernel_array(self.rest_m),
+                float(self.clearance_m), kernel_array(self.ends_xy_m), float(self.ramp_m), float(self.sunk_m[0]),
+                float(self.sunk_m[1]), float(self.palm_radius_m), kernel_array(offsets))
+
     def need(self, xy_m: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Least foot height at (N, 2) world points at stride fractions u (N,); its gradient in x, y
         (N, 2) and its derivative in u (N,). Bilinear in the grid; clamped to the grid's edge."""
-        offsets = (np.tile([0.0, 0.0, self.palm_radius_m], (2, 1)) if self.palm_offsets_m is None
-                   else np.asarray(self.palm_offsets_m, float))
-        return ground_need(np.ascontiguousarray(xy_m, dtype=float), np.ascontiguousarray(u, dtype=float),
-                           self.x0_m, self.y0_m, self.step_m, np.ascontiguousarray(self.rest_m, dtype=float),
-                           self.clearance_m, np.ascontiguousarray(self.ends_xy_m, dtype=float), self.ramp_m,
-                           float(self.sunk_m[0]), float(self.sunk_m[1]), self.palm_radius_m, offsets)
+        return ground_need(kernel_array(xy_m), kernel_array(u), *self.kernel_fields())
 
 
 def chord_height(p_w: np.ndarray, start_m: np.ndarray, end_m: np.ndarray, s: np.ndarray
@@ -341,16 +347,11 @@ class SwingProblem:
     def ground(self, ground: GroundProfile | None) -> None:
         self._ground = ground
         self._key = None
-        c = np.ascontiguousarray
+        c = kernel_array
         if ground is None:  # the kernel skips the clearance; these only fill its arguments
             fields = (0.0, 0.0, 1.0, np.zeros((2, 2)), 0.0, np.zeros((2, 2)), 1.0, 0.0, 0.0, 0.0, np.zeros((2, 3)))
         else:
-            offsets = (np.tile([0.0, 0.0, ground.palm_radius_m], (2, 1)) if ground.palm_offsets_m is None
-                       else ground.palm_offsets_m)
-            fields = (float(ground.x0_m), float(ground.y0_m), float(ground.step_m), c(ground.rest_m, dtype=float),
-                      float(ground.clearance_m), c(ground.ends_xy_m, dtype=float), float(ground.ramp_m),
-                      float(ground.sunk_m[0]), float(ground.sunk_m[1]), float(ground.palm_radius_m),
-                      c(offsets, dtype=float))
+            fields = ground.kernel_fields()
         self._path_consts = (c(self.fixed), c(self._Wf), c(self.start), c(self.end - self.start), self._dxy2, self.s,
                              ground is not None, *fields, c(self._Th_in), self._Th_out, self._Tw, c(self._Tu))
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.errors import PlanningError
+from controller.kernel_arrays import kernel_array
 from controller.planning.geometry import quat_to_rot
 from controller.planning.limbs import RobotTerms, _skew_stack
 from controller.planning.md_kernel import integrate_twists, md_passes
@@ -84,8 +85,7 @@ def distribute(terms: RobotTerms, swing: int, t_s: np.ndarray, swing_world_m: np
     ``swing_world_m`` (N, 3) with velocity ``swing_vel_world_m_s``. Compiled
     (:func:`controller.planning.md_kernel.md_passes`); the same numbers as :func:`distribute_reference`.
     """
-    # fresh writeable arrays: a read-only view (what broadcast_to gives) is another type to the kernel
-    f = lambda a, shape: np.array(np.broadcast_to(np.asarray(a, dtype=float), shape))
+    f = kernel_array
     n = len(t_s)
     pos, quat, twist, a, joints = md_passes(
         int(swing), f(t_s, (n,)), f(swing_world_m, (n, 3)), f(swing_vel_world_m_s, (n, 3)), f(feet_world_m, (4, 3)),

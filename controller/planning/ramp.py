@@ -18,6 +18,7 @@ from scipy.interpolate import CubicSpline
 
 from controller.config import Config
 from controller.errors import PlanningError
+from controller.kernel_arrays import kernel_array
 from controller.planning.baseline import baseline_swing
 from controller.planning.bezier import SwingCurve
 from controller.planning import foothold
@@ -153,7 +154,7 @@ def gia_margins(feet_m: np.ndarray, grasping: np.ndarray, com_m: np.ndarray, com
 
     feet (4, 3) and grasping (4,) fixed; com and its acceleration (N, 3).
     """
-    c = lambda a: np.array(a, dtype=float)  # writeable, contiguous: one kernel signature
+    c = kernel_array
     return figures_kernel.gia_margins(c(feet_m), np.flatnonzero(grasping).astype(np.int64), c(com_m), c(com_acc_m_s2),
                                       c(gravity_m_s2), float(mass_kg), float(holding_force_n))
 
@@ -285,8 +286,8 @@ class _PlannerBase(ABC):
             targets[swing[0]] = swing[1]
         out = np.empty((K, 12))
         ok = np.empty((4, K), bool)
-        quat = np.array(np.broadcast_to(quat, (K, 4)), dtype=float)  # writeable: read-only is another kernel type
-        pos = np.array(pos, dtype=float)
+        quat = kernel_array(quat, (K, 4))
+        pos = kernel_array(pos)
         ik_kernel.stance_ik(quat, pos, targets, *self._ik_consts, self.p.joint_margin_rad, out, ok)
         if not ok.all():
             j = int(np.flatnonzero(~ok.all(axis=1))[0])
@@ -321,7 +322,7 @@ def phase_rates(terms: RobotTerms, joints_rad: np.ndarray, base_pos_m: np.ndarra
     """dL_lin/dt (K, 3; N), dL_ang/dt about the CoM (K, 3; N m) and the CoM (K, 3; m), world axes, of a
     planned motion sampled at times t_s (compiled: :func:`controller.planning.figures_kernel.momentum_rates`;
     the same numbers as :func:`phase_rates_reference`)."""
-    c = lambda a: np.ascontiguousarray(a, dtype=float)
+    c = kernel_array
     return figures_kernel.momentum_rates(c(joints_rad), c(base_pos_m), c(base_quat_xyzw), c(t_s), *terms.stacked[1:],
                                          float(terms.base_mass), c(terms.base_lever), float(terms.total_mass))
 
@@ -409,7 +410,7 @@ class RampPlanner(_PlannerBase):
             md = distribute(self.terms, i, t_md, curve.position(t_md), curve.velocity(t_md), feet,
                             start.base_pos_m, start.base_quat_xyzw, rule)
             pose = CubicSpline(t_md, np.concatenate([md.base_pos_m, md.base_quat_xyzw], axis=1), bc_type="clamped")(t)
-            pos = np.ascontiguousarray(pose[:, :3])
+            pos = kernel_array(pose[:, :3])
             quat = pose[:, 3:] / np.linalg.norm(pose[:, 3:], axis=1, keepdims=True)
             try:
                 joints = self._ik_all(pos, quat, feet, (i, path), "the swing")

@@ -197,8 +197,6 @@ def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, r
         results.put(("outcome", _run_job(planner, *item)))
 
 
-
-
 class ProcessPlannerWorker(_Worker):
     """The same worker in its own process: planning never competes with the loop for the interpreter.
 

@@ -24,6 +24,7 @@ from numba import njit
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
 from controller.errors import AstroclimbError
+from controller.kernel_arrays import kernel_array
 
 
 def clip_into(values: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float, out: np.ndarray) -> np.ndarray:
@@ -75,8 +76,6 @@ class JointSmoother:
         self._inp.synchronization = Synchronization.No  # each joint tracks its own target as fast as allowed
         zero = [0.0] * n_joints
         self._inp.target_position, self._inp.target_velocity, self._inp.target_acceleration = zero, zero, zero
-        self._inp.max_velocity = [limits.max_velocity_rad_s] * n_joints
-        self._inp.max_acceleration = [limits.max_acceleration_rad_s2] * n_joints
         self._inp.max_jerk = [limits.max_jerk_rad_s3] * n_joints
         self.position_rad = np.zeros(n_joints)
         self.velocity_rad_s = np.zeros(n_joints)
@@ -86,8 +85,8 @@ class JointSmoother:
         self._target_acc = np.zeros(n_joints)
         self._buf = np.zeros(n_joints)  # scratch: the loop allocates little
         self._zeros = np.zeros(n_joints)
-        self._lower = np.ascontiguousarray(limits.lower_rad, dtype=float)
-        self._upper = np.ascontiguousarray(limits.upper_rad, dtype=float)
+        self._lower = kernel_array(limits.lower_rad)
+        self._upper = kernel_array(limits.upper_rad)
         self._err = np.zeros((7, n_joints))  # error state (p, v, a) and its limits (v+, v-, a+, a-)
         _error_state(self._zeros, self._zeros, self._zeros, self.position_rad, self.velocity_rad_s,
                      self.acceleration_rad_s2, self._lower, self._upper, 1.0,
@@ -145,9 +144,7 @@ class JointSmoother:
 
     def _checked(self, values: np.ndarray, what: str) -> np.ndarray:
         """(n,) float64, contiguous and writeable (one compiled kernel type: no compile mid-loop)."""
-        arr = np.ascontiguousarray(values, dtype=float)
-        if not arr.flags.writeable:
-            arr = arr.copy()
+        arr = kernel_array(values)
         if arr.shape != (self.n,):
             raise SmoothingError(f"{what}: expected {self.n} values, got shape {arr.shape}")
         if not all_finite(arr):
