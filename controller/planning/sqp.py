@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 
 from controller.errors import PlanningError
-from controller.planning.qp_kernel import QP_INFEASIBLE, QP_NOT_CONVEX, damped_bfgs, dual_qp
+from controller.planning.qp_kernel import QP_INFEASIBLE, QP_OK, damped_bfgs, dual_qp
 
 # f, grad f (n,), c (m,), dc/dz (m, n) at z
 Evaluation = tuple[float, np.ndarray, np.ndarray, np.ndarray]
@@ -75,7 +75,7 @@ def sqp(evaluate: Callable[[np.ndarray], Evaluation], z0: np.ndarray, max_iter: 
         status, _ = dual_qp(B, g, C, b, d, lam)
         if status == QP_INFEASIBLE:
             status = _elastic_qp(B, g, C, b, m, d, lam, elastic_weight)
-        if status in (QP_INFEASIBLE, QP_NOT_CONVEX) or not np.all(np.isfinite(d)):
+        if status != QP_OK or not np.all(np.isfinite(d)):  # an unfinished dual QP is no step either
             message = "quadratic subproblem failed"
             break
         multipliers = lam[:m]
