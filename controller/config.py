@@ -169,6 +169,39 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class GripConfig:
+    """Grip awareness: the robot's holding force, the hold-force guard, the hold check and recovery.
+
+    ``holding_force_n`` is the robot's gripper rating (HubRobo's spine gripper: 0.9 N), a property of
+    the robot, not of the simulator (whose ``sim.holding_force_n`` is the world's). The guard grades the
+    estimated pull on each supporting foot (from its joint efforts, F = J^-T tau) against fractions of
+    it, as the IMU monitor grades accelerations: warn, slow (time-scale the motion), stop (pause until
+    the pull falls; a pause longer than ``pause_max_s`` holds).
+    """
+
+    holding_force_n: float = num(0.9, "N", gt=0.0)
+    guard: bool = flag(True)
+    warn_fraction: float = num(0.5, "fraction of holding_force_n", gt=0.0, le=1.0)
+    slow_fraction: float = num(0.65, "fraction of holding_force_n", gt=0.0, le=1.0)
+    stop_fraction: float = num(0.8, "fraction of holding_force_n", gt=0.0, le=1.0)
+    hold_s: float = num(0.3, "s", ge=0.0, le=10.0)  # a guard level is held this long after the pull drops
+    pause_max_s: float = num(3.0, "s", gt=0.0, le=600.0)
+    filter_hz: float = num(50.0, "Hz", gt=0.0, le=500.0)  # low-pass of the force estimate
+    no_load_n: float = num(0.012, "N", gt=0.0, le=1.0)  # a foot reading less than this carries no load ...
+    suspect_s: float = num(0.1, "s", ge=0.0, le=10.0)  # ... and is suspect once it has for this long mid-swing
+    check_holds: bool = flag(True)  # confirm the standing feet by a small active pull before each release
+    pull_check_m: float = num(0.001, "m", gt=0.0, le=0.005)  # each checked foot is drawn this far inward
+    pull_check_s: float = num(0.2, "s", gt=0.0, le=5.0)
+    pull_check_min_n: float = num(0.04, "N", gt=0.0, le=1.0)  # a holding foot resists the draw at least this hard
+    settle_s: float = num(0.1, "s", ge=0.0, le=5.0)  # a check in motion first lets the robot come to rest
+    recover: bool = flag(True)  # false: a lost grip holds the robot at once
+    recover_lift_m: float = num(0.01, "m", ge=0.0, le=0.05)
+    recover_s: float = num(1.0, "s", gt=0.0, le=30.0)  # a lost foot's way back to its foothold
+    recover_attempts: int = num(3, "count", ge=1, le=10, integer=True)
+    resume_after_recovery: bool = flag(True)
+
+
+@dataclass(frozen=True)
 class TerrainConfig:
     """The fractal terrain the simulator builds."""
 
@@ -212,6 +245,7 @@ class Config:
     smoothing: SmoothingConfig = section(SmoothingConfig)
     monitor: MonitorConfig = section(MonitorConfig)
     safety: SafetyConfig = section(SafetyConfig)
+    grip: GripConfig = section(GripConfig)
     sim: SimConfig = section(SimConfig)
     hardware: Mapping[str, Any] | None = field(default=None, metadata={"kind": "table"})
     """The robot's wiring (ports, IDs, offsets). Opaque here: the drivers own and validate it when the
@@ -354,6 +388,10 @@ def _cross_check(cfg: Config, source: str) -> None:
     if not cfg.ramp.w_min < cfg.ramp.w_max:
         raise ConfigError(f"{source}: ramp.w_max: expected a number > ramp.w_min ({cfg.ramp.w_min:g}), "
                           f"got {cfg.ramp.w_max!r}")
+    gr = cfg.grip
+    if not gr.warn_fraction <= gr.slow_fraction <= gr.stop_fraction:
+        raise ConfigError(f"{source}: grip.slow_fraction: expected warn <= slow <= stop, "
+                          f"got {gr.warn_fraction:g}, {gr.slow_fraction:g}, {gr.stop_fraction:g}")
     m = cfg.monitor
     for kind, unit in (("lin", "m_s2"), ("ang", "rad_s2")):
         warn, slow, stop = (getattr(m, f"{kind}_{lvl}_{unit}") for lvl in ("warn", "slow", "stop"))

@@ -99,7 +99,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     else:
         worker = PlannerWorker(make_planner, deterministic=backend.lockstep)
     worker.start()
-    controller = Controller(params, worker, initial, stop, model=model)
+    controller = Controller(params, worker, initial, stop, model=model,
+                            terrain=getattr(make_planner, "terrain", None))
     warnings = setup_realtime() if realtime_os else []
     loop = FixedRateLoop(rate_hz, paced=paced, spin_s=spin_s)
     telemetry = make_telemetry(controller=controller, loop=loop, **(telemetry_context or {})) \
@@ -163,6 +164,7 @@ def walk_summary(result: WalkResult, planner: str) -> dict:
         "plan_errors": list(c.plan_errors),
         "plan_wall_median_s": float(np.median(plan)),
         "plan_wall_max_s": float(plan.max()),
+        **grip_summary(c),
         "commands_clamped": c.guard.clamped,
         "commands_rejected": c.guard.rejected,
         "loop": {"rate_hz": loop.rate_hz, "cycles": loop.cycles, "overruns": loop.overruns,
@@ -171,4 +173,26 @@ def walk_summary(result: WalkResult, planner: str) -> dict:
                  "read_p50_s": loop.read_p50_s, "write_p50_s": loop.write_p50_s, "wall_s": loop.wall_s},
         "warnings": result.warnings,
         "telemetry": result.telemetry,
+    }
+
+
+def grip_summary(c: Controller) -> dict:
+    """What the controller knew of its grips: losses, recoveries, guard events, holds at the end.
+
+    ``detected_after_s`` of each loss is the time from the world's event to the controller's verdict;
+    only a simulated world knows when its event happened, so it is None here and the sim and hil
+    commands fill it in (:func:`controller.cli.grip_report.add_detection_latency`)."""
+    g = c.grip
+    if g is None:
+        return {"grip_events": [], "grip_losses": [], "recoveries": [], "holds_at_end": None,
+                "max_estimated_pull_n": None}
+    return {
+        "grip_events": [{"t_s": e.t_s, "level": e.level.name.lower(), "limb": e.limb, "pull_n": e.pull_n}
+                        for e in g.events],
+        "grip_losses": [{"t_s": x.t_s, "limb": x.limb, "phase": x.phase, "cause": x.cause, "detected_after_s": None}
+                        for x in g.losses],
+        "recoveries": [{"limb": r.limb, "t_s": r.t_s, "ok": r.ok, "attempts": r.attempts, "reason": r.reason}
+                       for r in c.recovery.records],
+        "holds_at_end": {limb: s.value for limb, s in zip(g.limbs, g.status)},
+        "max_estimated_pull_n": c.max_estimated_pull_n,
     }

@@ -27,19 +27,21 @@ def _quintic(tau: np.ndarray) -> np.ndarray:
 
 
 def refit_base_move(model: RobotModel, plan: StepPlan, feet_base_m: np.ndarray, *, margin_rad: float,
-                    grid_dt_s: float = 0.02) -> StepPlan:
+                    grid_dt_s: float = 0.02, start_s: float = 0.0) -> StepPlan:
     """``plan`` with its base move (and end stance) re-solved for feet at ``feet_base_m``.
 
-    ``feet_base_m`` (4, 3) are the feet in the base frame at the start of the base move (FK of the
-    measured joints); the base is taken to be where the plan says it is then. Raises PlanningError if
-    a foot leaves the joint limits along the way.
+    ``feet_base_m`` (4, 3) are the feet in the base frame now (FK of the measured joints); the base is
+    taken to be where the plan says it is ``start_s`` into its base move (0: at its start; later when a
+    lost grip stopped the base move part-way), and the re-fitted move takes the rest of the base move's
+    time (at least 0.2 s). Raises PlanningError if a foot leaves the joint limits along the way.
     """
     bm = plan.base_move
-    pos0, quat0 = bm.base_pos_m[0], bm.base_quat_xyzw[0]
+    k0 = min(max(int(round(start_s / bm.dt_s)), 0), len(bm.base_pos_m) - 1)
+    pos0, quat0 = bm.base_pos_m[k0], bm.base_quat_xyzw[k0]
     pos1, quat1 = bm.base_pos_m[-1], bm.base_quat_xyzw[-1]
     R0 = quat_to_rot(quat0)
     feet_world = pos0 + np.asarray(feet_base_m, dtype=float) @ R0.T
-    duration = bm.duration_s
+    duration = max(bm.duration_s - k0 * bm.dt_s, 0.2)
     k = max(2, int(math.ceil(duration / grid_dt_s - 1e-9)))
     tau = np.linspace(0.0, 1.0, k + 1)
     a = BasePose(pos0, R0, quat0)

@@ -15,9 +15,12 @@ import numpy as np
 
 from controller.backend import Command, GripperCommand, GripperState, RobotState
 from controller.planning.geometry import quat_to_rot
+from controller.planning.ik_kernel import limb_constants
 from controller.planning.step import StanceState, StepPlan, Trajectory
 from controller.robot.model import RobotModel
 from controller.runtime.gait import GaitInputs, GaitStateMachine, GaitTimeouts, Phase, TERMINAL
+from controller.runtime.grip import GripParams, HoldCheck, HoldEstimator, HoldStatus
+from controller.runtime.recovery import Recovery
 from controller.runtime.monitor import MonitorLimits, Reaction, ReactionMonitor
 from controller.runtime.planner_worker import PlannerWorker, ProcessPlannerWorker, RefitBaseMove
 from controller.runtime.safety import CommandGuard, ReadWatchdog, SafetyLimits, StopRequests
@@ -46,15 +49,21 @@ class ControllerParams:
     probe_contact_n: float = 0.1  # ... unless its servos already push on something this hard
     init_tolerance_rad: float = 0.01
     settle_s: float = 0.5  # time a terminal phase is held before the run counts as finished
+    grip: GripParams = GripParams()
 
 
 class Controller:
     """One robot, one gait: call :meth:`update` once per control period."""
 
     def __init__(self, params: ControllerParams, worker: PlannerWorker | ProcessPlannerWorker, initial: StanceState,
-                 stop: StopRequests | None = None, model: RobotModel | None = None) -> None:
+                 stop: StopRequests | None = None, model: RobotModel | None = None, terrain=None) -> None:
+        """``model`` re-fits base moves to the measured feet and drives grip awareness (the hold
+        estimate, the guard, hold checks, recovery); None follows the plans as they are, blind to the
+        grips. ``terrain`` (a :class:`controller.terrain.Terrain`) gives the surface normals the guard
+        judges pulls against; None takes the base's z axis."""
         self.p = params
         self.model = model  # for re-fitting the base move to the measured feet; None: follow the plan as is
+        self.terrain = terrain
         self.worker = worker
         self.initial = initial
         self.stop = stop or StopRequests()
@@ -88,8 +97,33 @@ class Controller:
         self._probe_depth = 0
         self._probe_joints = np.zeros(3)
         self._effort: np.ndarray | None = None
+        self._grippers_now: tuple[GripperState, ...] = ()
         self._grippers_out = [GripperCommand.KEEP] * len(params.limbs)
         self._inputs = GaitInputs(t_s=0.0, grippers=())
+        # grip awareness (needs the model's limb geometry)
+        g = params.grip
+        self.grip: HoldEstimator | None = None
+        self.recovery: Recovery | None = None
+        self.check = HoldCheck(g, n)
+        self._check_kind = ""  # "confirm" (before a release) or "suspect" (in motion)
+        self._holds_confirmed = False
+        self._recovery_result = ""
+        self._freeze = False  # after a loss: the supporting limbs hold where they are
+        self._frozen = np.zeros(n)
+        self._pause_since: float | None = None
+        self._base_move_stopped_s = 0.0  # where along the base move a loss stopped it
+        self._anchors = np.array(initial.feet_world_m, dtype=float)  # each foot's foothold, world
+        self._remembered = np.zeros((len(params.limbs), 3))  # each foot in the base frame when last held
+        self.max_estimated_pull_n = 0.0
+        self._requested_step = 0
+        if model is not None:
+            self.grip = HoldEstimator(g, params.limbs, limb_constants(model.limb_geometry)[0], params.period_s)
+            self.recovery = Recovery(g, model, params.period_s, probe_m=params.grasp_probe_m,
+                                     margin_rad=params.limit_margin_rad,
+                                     open_timeout_s=params.timeouts.release_s,
+                                     close_timeout_s=params.timeouts.grasp_s)
+            self.machine.confirm_holds = g.check_holds
+            self.machine.resume_after_recovery = g.resume_after_recovery
 
     # ------------------------------------------------------------------ the cycle
     @property
@@ -112,9 +146,13 @@ class Controller:
         tripped = self.watchdog.update(state)
         fatal = next((f"{f.device}: {f.kind}: {f.message}" for f in state.faults if f.fatal), "")
         level = self.monitor.update(t, state.imu) if state.valid else self.monitor.level
-        self.time_scale = self.p.slow_factor if level >= Reaction.SLOW else 1.0
-        self._fetch_next_plan()
         phase = self.machine.phase
+        grip_lost = self._watch_grips(state, phase) if self.grip is not None and state.valid else ""
+        grip_level = self.grip.level if self.grip is not None else Reaction.NORMAL
+        self.time_scale = self.p.slow_factor if max(level, grip_level) >= Reaction.SLOW else 1.0
+        if grip_level >= Reaction.STOP or (self.check.active and self._check_kind == "suspect"):
+            self.time_scale = 0.0  # pause: the trajectory's clock stops, Ruckig brings the joints to rest
+        self._fetch_next_plan()
         if phase in (Phase.SWING, Phase.BASE_MOVE):
             self.tau_s += dt * self.time_scale
         traj = self._trajectory(phase)
@@ -130,6 +168,19 @@ class Controller:
         inputs.watchdog_tripped = tripped
         inputs.stop_requested = self.stop.reason if self.stop.controlled.is_set() else ""
         inputs.monitor_stop = level >= Reaction.STOP
+        inputs.grip_lost = grip_lost
+        inputs.holds_confirmed = self._holds_confirmed
+        inputs.recovery_result = self._recovery_result
+        if grip_level >= Reaction.STOP and phase not in TERMINAL:
+            if self._pause_since is None:
+                self._pause_since = t
+            elif t - self._pause_since > self.p.grip.pause_max_s:
+                g = self.grip
+                self.machine.go(t, Phase.HOLD, f"hold-force guard: paused {t - self._pause_since:.2f} s "
+                                f"(> {self.p.grip.pause_max_s:g} s) with {g.limbs[g.max_pull_limb]} pulled "
+                                f"{g.max_pull_n:.3f} N")
+        else:
+            self._pause_since = None
         if phase is Phase.WAIT and self.plan_errors and self.next_plan is None:
             self.machine.go(t, Phase.HOLD, f"no plan for step {self.machine.step}: {self.plan_errors[-1]}")
         new_phase = self.machine.tick(inputs)
@@ -137,14 +188,19 @@ class Controller:
             self._enter(new_phase, phase, state)
             new_phase = self.machine.phase
         self._grippers_out[:] = self.machine.gripper_commands
+        if self.grip is not None:
+            self._after_tick(state, phase, new_phase)
         if new_phase is Phase.INIT and inputs.init_reached and not self._init_closed:
             self._init_closed = True
             for i, s in enumerate(state.grippers):
                 if s is not GripperState.HOLDING:
                     self._grippers_out[i] = GripperCommand.CLOSE
         self._measured = state.joint_pos_rad if state.valid else None
+        self._grippers_now = state.grippers
         self._effort = state.joint_effort_nm if state.valid else None
         self._set_target(new_phase)
+        if self.check.active:
+            self._target += self.check.offset_rad
         if new_phase is Phase.ESTOP:
             self.smoother.reset(state.joint_pos_rad)
             self.guard.reset(state.joint_pos_rad)
@@ -207,16 +263,27 @@ class Controller:
         if new is Phase.RELEASE:
             self._relaxed[:] = 0.0
             self._relaxed_set = False
+            self._holds_confirmed = False
         if new is Phase.RELEASE and self.next_plan is not None:
             self.plan, self.next_plan = self.next_plan, None
+            self._anchors[:] = self.plan.start.feet_world_m
+            self._set_normals(self.plan.swing.base_quat_xyzw[0])
+        if new in (Phase.RELEASE, Phase.BASE_MOVE, Phase.WAIT):
+            self._freeze = False
+        if old is Phase.RECOVER:
+            self._recovery_result = ""
         if new is Phase.BASE_MOVE and self.plan is not None:
             if self._refit is not None:
                 self.plan = self._refit
+                self._anchors[:] = self.plan.end.feet_world_m  # the feet as measured, in the world
+                self._set_normals(self.plan.base_move.base_quat_xyzw[0])
             self._refit = None
             self._refit_asked = False
+            self._base_move_stopped_s = 0.0
             # the next step starts where this one really ends: plan it now, from the fitted base move
             nxt = self.machine.step + 1
-            if nxt < self.p.steps_total:
+            if nxt < self.p.steps_total and nxt != self._requested_step:
+                self._requested_step = nxt
                 self.worker.request(nxt, self.plan.end, self.p.order[nxt % len(self.p.order)])
         if new is Phase.SWING and self.plan is not None:
             # start the swing from where the limb really is, not with a jump to the plan's first sample
@@ -282,7 +349,8 @@ class Controller:
             if state.grippers[self.machine.limb_index] is not GripperState.HOLDING:
                 return False
             feet = self.model.feet_in_base(state.joint_pos_rad)  # FK: ~15 us, fine in the loop
-            self.worker.submit(key, RefitBaseMove(self.plan, feet, self.p.limit_margin_rad))
+            self.worker.submit(key, RefitBaseMove(self.plan, feet, self.p.limit_margin_rad,
+                                                  start_s=self._base_move_stopped_s))
             self._refit_asked = True
         outcome = self.worker.poll(key)
         if outcome is None:
@@ -312,6 +380,8 @@ class Controller:
             traj.sample_into(min(self.tau_s, traj.duration_s), self._target, self._target_vel, self._target_acc)
             if phase is Phase.SWING:
                 self._add_swing_offset(traj.duration_s)
+                if self._freeze:  # a foot was lost: the supports stop, the swing limb lands
+                    self._hold_supports_frozen()
             self._target_vel *= self.time_scale
             self._target_acc *= self.time_scale * self.time_scale
             if self.tau_s >= traj.duration_s:
@@ -322,8 +392,14 @@ class Controller:
         self._target_acc[:] = 0.0
         if phase is Phase.INIT:
             return
+        if phase is Phase.RECOVER:
+            self._target[:] = self._frozen
+            self._recover_step()
+            return
         if phase is Phase.GRASP and self.plan is not None:
             self._target[:] = self.plan.swing.joints_rad[-1]
+            if self._freeze:
+                self._hold_supports_frozen()
             attempt = self.machine.grasp_attempt
             if attempt and self.model is not None and self.p.grasp_probe_m > 0.0:
                 self._target[3 * self.machine.limb_index:3 * self.machine.limb_index + 3] = self._probe(attempt)
@@ -340,3 +416,164 @@ class Controller:
                 self._relaxed[sl] = self._target[sl]
                 self._relaxed_set = True
             self._target[sl] = self._relaxed[sl]
+
+    # ------------------------------------------------------------------ grip awareness
+    def _watch_grips(self, state: RobotState, phase: Phase) -> str:
+        """The hold estimate, the hold checks and their verdicts; returns a new loss's evidence, or ''."""
+        g = self.grip
+        t = state.t_s
+        # mid-swing the supports carry the swing's reaction: a supporting foot that carries nothing then is
+        # suspect (at the swing's ends, and in base moves, a holding foot may carry nothing at all)
+        moving = phase is Phase.SWING and self.time_scale > 0.0 and self.plan is not None \
+            and 0.15 <= self.tau_s / self.plan.swing.duration_s <= 0.85
+        g.update(t, state.joint_pos_rad, state.joint_effort_nm, state.grippers, moving, phase.value)
+        if g.max_pull_n > self.max_estimated_pull_n:
+            self.max_estimated_pull_n = g.max_pull_n
+        if self.check.active:
+            if self.check.update(t, g.force_n):
+                self._check_done(t, phase)
+        elif phase not in TERMINAL and phase is not Phase.RECOVER:
+            if g.suspect:  # draw every supporting foot: the pattern stays balanced, each hold resists fully
+                self._start_check(state, [i for i in range(len(g.limbs)) if g.supporting[i]
+                                          and g.status[i] is not HoldStatus.LOST], "suspect")
+            elif self.machine.confirming and not self._holds_confirmed:
+                swing = self.machine.limb_index
+                standing = [i for i in range(len(g.limbs)) if g.supporting[i] and i != swing
+                            and g.status[i] is not HoldStatus.LOST]
+                self._start_check(state, standing, "confirm")
+        if not g.new_losses:
+            return ""
+        self._on_losses(state, phase)
+        first = g.new_losses[0]
+        return f"{first.limb} lost: {first.cause}"
+
+    def _start_check(self, state: RobotState, limbs: list[int], kind: str) -> None:
+        g = self.grip
+        if not limbs:
+            self._holds_confirmed = kind == "confirm" or self._holds_confirmed
+            return
+        q = state.joint_pos_rad
+        jac = self.model.dynamics(self.model.configuration(q)).J_m  # once per check, not per cycle
+        centre = [i for i in range(len(g.limbs)) if g.supporting[i] and g.status[i] is not HoldStatus.LOST]
+        self.check.start(state.t_s, limbs, self.model.feet_in_base(q), jac, g.force_n, centre,
+                         settle_s=self.p.grip.settle_s if kind == "suspect" else 0.0)
+        g.checking = True
+        self._check_kind = kind
+
+    def _check_done(self, t_s: float, phase: Phase) -> None:
+        g = self.grip
+        g.checking = False
+        least = self.p.grip.pull_check_min_n
+        found_lost = False
+        for i, resisted in self.check.resisted_n.items():
+            if resisted >= least:
+                g.confirm(i, f"resisted {resisted:.3f} N of the hold check")
+            else:
+                found_lost = True
+                g.declare_lost(i, t_s, phase.value, f"silent loss: the gripper says holding, but the foot resisted "
+                                                    f"{resisted:.3f} N of the hold check (< {least:g} N)")
+        if self._check_kind == "confirm" and not found_lost:
+            self._holds_confirmed = True
+        self._check_kind = ""
+
+    def _on_losses(self, state: RobotState, phase: Phase) -> None:
+        """Stop where the robot is (the supporting limbs freeze; Ruckig decelerates within its limits)."""
+        g = self.grip
+        feet = self.model.feet_in_base(state.joint_pos_rad)
+        for loss in g.new_losses:
+            i = g.limbs.index(loss.limb)
+            self._remembered[i] = feet[i]
+        if not self._freeze:
+            self._frozen[:] = self.smoother.position_rad
+            self._freeze = True
+        if phase is Phase.BASE_MOVE and self._base_move_stopped_s == 0.0:
+            self._base_move_stopped_s = self.tau_s
+        if self.check.active:
+            self.check.cancel()
+            g.checking = False
+            self._check_kind = ""
+        if not self.p.grip.recover:
+            first = g.new_losses[0]
+            self.machine.go(state.t_s, Phase.HOLD, f"{first.limb} lost: {first.cause}; recovery is off")
+        elif self.recovery.active:
+            for loss in g.new_losses:  # lost while another foot recovers: it goes back after that one
+                i = g.limbs.index(loss.limb)
+                g.support(i, False, state.t_s, "recovering")
+                self.recovery.add(i, self._remembered[i], g.normals_base[i])
+
+    def _after_tick(self, state: RobotState, old: Phase, new: Phase) -> None:
+        """Which feet the robot stands on, from what the gait just did."""
+        g = self.grip
+        t = state.t_s
+        if old is Phase.INIT and new is not Phase.INIT:
+            for i, s in enumerate(state.grippers):
+                if s is GripperState.HOLDING:
+                    g.support(i, True, t, "holding at the start")
+        for i, c in enumerate(self._grippers_out):
+            if c is GripperCommand.OPEN and g.supporting[i] and g.status[i] is not HoldStatus.LOST:
+                g.support(i, False, t, "released")
+        li = self.machine.limb_index
+        if old is Phase.GRASP and new is not Phase.GRASP and state.grippers[li] is GripperState.HOLDING \
+                and not g.supporting[li]:
+            g.support(li, True, t, "grasped")
+            if self.plan is not None:
+                self._anchors[li] = self.plan.foothold_world_m
+        if new is Phase.RECOVER and old is not Phase.RECOVER:
+            self._start_recovery(state)
+
+    def _start_recovery(self, state: RobotState) -> None:
+        g = self.grip
+        lost = g.lost
+        t = state.t_s
+        q = state.joint_pos_rad
+        held = [i for i in range(len(g.limbs)) if g.supporting[i]
+                and g.status[i] in (HoldStatus.HOLDING, HoldStatus.SUSPECT)]
+        for i in lost:
+            g.support(i, False, t, "recovering")
+        self._recovery_result = ""
+        if not lost:
+            self._recovery_result = "ok"
+            return
+        if not self._freeze:
+            self._frozen[:] = self.smoother.position_rad
+            self._freeze = True
+        li = self.machine.limb_index  # the step's limb may have landed since the freeze: it stays there
+        self._frozen[3 * li:3 * li + 3] = self.smoother.position_rad[3 * li:3 * li + 3]
+        self.recovery.start(t, lost, q, self.model.feet_in_base(q), held, self._anchors, self._remembered,
+                            g.normals_base)
+
+    def _recover_step(self) -> None:
+        """RECOVER: the recovery writes the moving limb's targets and gripper command."""
+        if self._recovery_result or self.recovery is None:
+            return
+        state_q = self._measured if self._measured is not None else self.smoother.position_rad
+        outcome, i = self.recovery.update(self.t_s, self._grippers_now, state_q, self._target, self._target_vel,
+                                          self._target_acc, self._grippers_out)
+        if outcome == "held":
+            self.grip.support(i, True, self.t_s, "grasped again")
+            self._frozen[3 * i:3 * i + 3] = self._target[3 * i:3 * i + 3]  # it stays where it grasped
+        elif outcome == "done":
+            self._recovery_result = "ok"
+        elif outcome:
+            self._recovery_result = outcome
+
+    def _hold_supports_frozen(self) -> None:
+        """Every limb but the step's own holds its frozen joints (targets at rest)."""
+        li = self.machine.limb_index
+        for i in range(len(self.p.limbs)):
+            if i != li:
+                sl = slice(3 * i, 3 * i + 3)
+                self._target[sl] = self._frozen[sl]
+                self._target_vel[sl] = 0.0
+                self._target_acc[sl] = 0.0
+
+    def _set_normals(self, base_quat_xyzw: np.ndarray) -> None:
+        """The surface normal under each foothold, in the base frame of the given planned pose."""
+        if self.grip is None:
+            return
+        R = quat_to_rot(base_quat_xyzw)
+        for i in range(len(self.p.limbs)):
+            x, y = float(self._anchors[i, 0]), float(self._anchors[i, 1])
+            n = np.asarray(self.terrain.normal(x, y), dtype=float).reshape(3) if self.terrain is not None \
+                else R @ np.array([0.0, 0.0, 1.0])
+            self.grip.set_normal(i, R.T @ n)

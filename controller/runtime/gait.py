@@ -3,7 +3,11 @@
 Per step: RELEASE (unload the swing limb for ``unload_s`` so its hold carries nothing, then open the
 gripper and wait until it reports open) -> SWING (follow the plan) ->
 GRASP (close, wait for a confirmed hold; retry by the config's rule) -> BASE_MOVE (all grippers
-holding) -> the next limb. Around it: INIT (torque on, grippers closed, reach the stance), WAIT (the
+holding) -> the next limb. With hold checks on, RELEASE first waits until the holds the robot will
+stand on are confirmed (the controller's active check) before it unloads the swing limb.
+RECOVER: a supporting foot was lost; the controller brings it back. A loss in SWING or GRASP lets
+the swing limb land and grasp first; after a recovery the step resumes (its base move re-fitted to the
+measured feet) when ``resume_after_recovery``, else the robot holds. Around it: INIT (torque on, grippers closed, reach the stance), WAIT (the
 next plan is late: hold the stance until it comes), HOLD (keep position, grippers closed), FAULT,
 ESTOP, DONE. Time is passed in; the machine reads no clock, so a test drives it cycle by cycle.
 
@@ -26,6 +30,7 @@ class Phase(enum.Enum):
     SWING = "swing"
     GRASP = "grasp"
     BASE_MOVE = "base_move"
+    RECOVER = "recover"
     HOLD = "hold"
     FAULT = "fault"
     ESTOP = "estop"
@@ -71,6 +76,9 @@ class GaitInputs:
     watchdog_tripped: bool = False
     stop_requested: str = ""  # non-empty: a controlled stop was asked for (its reason)
     monitor_stop: bool = False  # the IMU monitor asks to stop
+    grip_lost: str = ""  # non-empty: a supporting foot was judged lost (the evidence)
+    holds_confirmed: bool = True  # RELEASE: the holds the robot will stand on are confirmed
+    recovery_result: str = ""  # RECOVER: "ok" once every foot holds again, else the reason it failed
 
 
 class GaitStateMachine:
@@ -92,6 +100,11 @@ class GaitStateMachine:
         self._regrasp_opening = False
         self._opened = False  # RELEASE: the open command has gone out
         self._stopping = ""  # controlled stop pending until the feet are safe
+        self.confirm_holds = False  # RELEASE waits for holds_confirmed before unloading
+        self.resume_after_recovery = True
+        self._confirmed = True
+        self._recover_pending = ""  # a loss found in SWING/GRASP: RECOVER once the swing limb holds
+        self._resume: Phase = Phase.WAIT  # where the gait goes back to after a recovery
         self.gripper_commands: list[GripperCommand] = [GripperCommand.CLOSE] * len(limbs)
 
     @property
@@ -131,6 +144,10 @@ class GaitStateMachine:
         if g.monitor_stop:
             self._hold(t, "IMU reaction monitor: stop level")
             return self.phase
+        if g.grip_lost and self.phase is not Phase.RECOVER and not self._recover_pending:
+            self._lost(t, g.grip_lost)
+            if self.phase is Phase.RECOVER:
+                return self.phase
         if g.stop_requested and not self._stopping:
             self._stopping = f"controlled stop ({g.stop_requested})"
             if self.phase in ALL_HOLDING:
@@ -169,8 +186,18 @@ class GaitStateMachine:
             self.since_s = t_s
             self.gripper_commands[self.limb_index] = GripperCommand.OPEN
 
+    @property
+    def confirming(self) -> bool:
+        """RELEASE, waiting for the holds the robot will stand on to be confirmed."""
+        return self.phase is Phase.RELEASE and not self._opened and not self._confirmed
+
     def _tick_release(self, g: GaitInputs) -> None:
         if not self._opened:
+            if not self._confirmed:
+                if not g.holds_confirmed:
+                    return
+                self._confirmed = True
+                self.since_s = g.t_s  # the unload starts now
             self._open_when_unloaded(g.t_s)
             return
         state = g.grippers[self.limb_index]
@@ -199,7 +226,10 @@ class GaitStateMachine:
                 self._hold(g.t_s, f"gripper {self.limb} did not open for a new grasp")
             return
         if state is GripperState.HOLDING:
-            if self._stopping:
+            if self._recover_pending:
+                cause, self._recover_pending = self._recover_pending, ""
+                self.go(g.t_s, Phase.RECOVER, f"{self.limb} holds; recover: {cause}")
+            elif self._stopping:
                 self._hold(g.t_s, f"{self._stopping}; {self.limb} grasped")
             elif g.base_move_ready:
                 self.go(g.t_s, Phase.BASE_MOVE, f"gripper {self.limb} holding")
@@ -228,6 +258,43 @@ class GaitStateMachine:
             else:
                 self._next_step(g, "base move finished")
 
+    def _tick_recover(self, g: GaitInputs) -> None:
+        result = g.recovery_result
+        if not result:
+            return
+        if result != "ok":
+            self._hold(g.t_s, f"recovery failed: {result}")
+        elif self._stopping:
+            self._hold(g.t_s, f"{self._stopping}; every foot holds again")
+        elif not self.resume_after_recovery:
+            self._hold(g.t_s, "every foot holds again; resume_after_recovery is false")
+        elif self._resume is Phase.RELEASE:
+            self._release(g.t_s, "every foot holds again: release again")
+        else:
+            self.go(g.t_s, self._resume, "every foot holds again: resume")
+
+    def _lost(self, t_s: float, cause: str) -> None:
+        """A supporting foot is lost: stop and recover (a foot in the air lands and grasps first)."""
+        phase = self.phase
+        if phase in (Phase.SWING, Phase.GRASP):
+            self._recover_pending = cause
+            self._resume = Phase.GRASP
+            self.transitions.append(Transition(t_s, self.step, self.limb, phase, phase,
+                                               f"{cause}: {self.limb} lands and grasps first"))
+            return
+        if phase is Phase.RELEASE:
+            self._resume = Phase.RELEASE
+            if self._opened:  # the swing foot never left: close it again, then recover
+                self._recover_pending = cause
+                self.go(t_s, Phase.GRASP, f"{cause}: cancel release of {self.limb}")
+                self._start_grasp()
+                return
+        elif phase is Phase.BASE_MOVE:
+            self._resume = Phase.GRASP  # the base move is fitted again to the measured feet
+        else:
+            self._resume = Phase.WAIT
+        self.go(t_s, Phase.RECOVER, cause)
+
     # ------------------------------------------------------------------ helpers
     def _next_step(self, g: GaitInputs, cause: str) -> None:
         if self.step >= self.steps_total:
@@ -240,6 +307,9 @@ class GaitStateMachine:
     def _release(self, t_s: float, cause: str) -> None:
         self.go(t_s, Phase.RELEASE, cause)
         self._opened = False
+        self._confirmed = not self.confirm_holds
+        if not self._confirmed:
+            return
         self._open_when_unloaded(t_s)  # at once when unload_s is 0
 
     def _start_grasp(self) -> None:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from controller.config import Config
 from controller.robot.model import RobotModel
 from controller.runtime.controller import ControllerParams
 from controller.runtime.gait import GaitTimeouts
+from controller.runtime.grip import GripParams
 from controller.runtime.monitor import MonitorLimits
 from controller.runtime.smoothing import SmoothingLimits
 
@@ -38,4 +41,5 @@ def controller_params(cfg: Config, model: RobotModel, steps_total: int,
         init_joints_rad=np.asarray(nominal),
         limit_margin_rad=margin,
         grasp_probe_m=g.grasp_probe_m,
+        grip=GripParams(**dataclasses.asdict(cfg.grip)),
     )

@@ -57,9 +57,11 @@ class RefitBaseMove:
     plan: StepPlan
     feet_base_m: np.ndarray
     margin_rad: float
+    start_s: float = 0.0  # where along the base move the base is (a base move stopped by a lost grip)
 
     def __call__(self, planner: StepPlanner) -> StepPlan:
-        return refit_base_move(planner.model, self.plan, self.feet_base_m, margin_rad=self.margin_rad)  # type: ignore[attr-defined]
+        return refit_base_move(planner.model, self.plan, self.feet_base_m, margin_rad=self.margin_rad,  # type: ignore[attr-defined]
+                               start_s=self.start_s)
 
 
 Job = Callable[[StepPlanner], StepPlan]

@@ -1,0 +1,324 @@
+"""Grip awareness: which feet hold, how hard each hold is pulled, and the active check of a hold.
+
+On an asteroid the grippers are all that keep the robot on the rock, so every cycle the controller
+asks of each foot that should be holding (a *supporting* foot):
+
+- **what its gripper reports**: EMPTY, FAULT, OPEN or OPENING on a supporting foot is a lost grip;
+- **what it carries**: the foot force estimated from the limb's joint efforts, f = J^-T tau
+  (:mod:`controller.runtime.grip_kernel`), low-pass filtered. A foot that pulls on the rock must be
+  held (the ground can push, never pull). A foot that carries nothing while the robot moves is
+  *suspect*: at 1e-6 g a lost foot and an unloaded holding foot read the same, so a suspect foot's
+  hold is confirmed by the active check below before anything else is released;
+- **the active check** (:class:`HoldCheck`): the checked feet are drawn a fraction of a millimetre
+  toward the centroid of the support, a pattern of internal forces that sums to zero when every foot
+  holds. A holding foot resists (the limb's servo stiffness against the hold, ~0.1 N here); a lost
+  foot simply moves, and reads nothing.
+
+The hold-force guard grades the largest pull on a supporting foot against fractions of the robot's
+holding force, like the IMU monitor: NORMAL, WARN, SLOW (time-scale the motion), STOP (pause until it
+falls). The estimator only judges; the controller and the gait machine act (slow, pause, RECOVER).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.backend import GripperState
+from controller.runtime.grip_kernel import foot_forces
+from controller.runtime.monitor import Reaction, _grade
+
+_NOT_HELD = (GripperState.EMPTY, GripperState.FAULT, GripperState.OPEN, GripperState.OPENING)
+
+
+class HoldStatus(enum.Enum):
+    """What the controller believes of one foot."""
+
+    FREE = "free"  # not supporting: swinging, released, or not yet grasped
+    HOLDING = "holding"
+    SUSPECT = "suspect"  # supporting, gripper says holding, but the foot carries nothing: to be checked
+    LOST = "lost"
+
+
+@dataclass(frozen=True)
+class GripParams:
+    """The ``[grip]`` section, as the runtime uses it (SI units)."""
+
+    holding_force_n: float = 0.9
+    guard: bool = True
+    warn_fraction: float = 0.5
+    slow_fraction: float = 0.65
+    stop_fraction: float = 0.8
+    hold_s: float = 0.3
+    pause_max_s: float = 3.0
+    filter_hz: float = 50.0
+    no_load_n: float = 0.012
+    suspect_s: float = 0.1
+    check_holds: bool = True
+    pull_check_m: float = 0.001
+    pull_check_s: float = 0.2
+    pull_check_min_n: float = 0.04
+    settle_s: float = 0.1
+    recover: bool = True
+    recover_lift_m: float = 0.01
+    recover_s: float = 1.0
+    recover_attempts: int = 3
+    resume_after_recovery: bool = True
+
+
+@dataclass(frozen=True)
+class GripEvent:
+    """A change of the guard's level, with the foot and the pull behind it."""
+
+    t_s: float
+    level: Reaction
+    limb: str
+    pull_n: float
+
+
+@dataclass(frozen=True)
+class GripLoss:
+    """A supporting foot judged lost: when, which, in what gait phase, and the evidence."""
+
+    t_s: float
+    limb: str
+    phase: str
+    cause: str
+
+
+class HoldEstimator:
+    """Per-foot force estimate, hold status and the hold-force guard, updated once per cycle."""
+
+    def __init__(self, params: GripParams, limbs: tuple[str, ...], geom: np.ndarray, period_s: float) -> None:
+        self.p = params
+        self.limbs = limbs
+        n = len(limbs)
+        self._geom = np.ascontiguousarray(geom, dtype=float)
+        rc = 1.0 / (2.0 * math.pi * params.filter_hz)
+        self._alpha = period_s / (period_s + rc)
+        self.force_raw_n = np.zeros((n, 3))
+        self.force_n = np.zeros((n, 3))  # filtered, base frame: the pull of each foot on its gripper
+        self.pull_n = np.zeros(n)  # filtered pull as the detachment rule counts it (see grip_kernel)
+        self.normals_base = np.tile([0.0, 0.0, 1.0], (n, 1))
+        self._primed = np.zeros(n, dtype=np.bool_)
+        self.supporting = [False] * n
+        self.status = [HoldStatus.FREE] * n
+        self.evidence = ["not supporting"] * n
+        self._low_since: list[float | None] = [None] * n
+        self.checking = False  # a HoldCheck is running: statuses wait for its verdict
+        self.level = Reaction.NORMAL
+        self.max_pull_n = 0.0
+        self.max_pull_limb = -1
+        self._level_since_s = -math.inf
+        self.events: list[GripEvent] = []
+        self.losses: list[GripLoss] = []  # every loss so far
+        self.new_losses: list[GripLoss] = []  # losses found this cycle (the controller acts on them)
+        f = params.holding_force_n
+        self._thresholds = (params.warn_fraction * f, params.slow_fraction * f, params.stop_fraction * f)
+
+    # ------------------------------------------------------------------ roles
+    def support(self, i: int, on: bool, t_s: float, why: str) -> None:
+        """Foot ``i`` starts (or stops) being one the robot stands on."""
+        self.supporting[i] = on
+        self._low_since[i] = None
+        self.status[i] = HoldStatus.HOLDING if on else HoldStatus.FREE
+        self.evidence[i] = why
+
+    def set_normal(self, i: int, normal_base: np.ndarray) -> None:
+        """The outward surface normal under foot ``i``, in the base frame (unit)."""
+        n = np.asarray(normal_base, dtype=float)
+        norm = float(np.linalg.norm(n))
+        if norm > 0.0 and math.isfinite(norm):
+            self.normals_base[i] = n / norm
+
+    @property
+    def lost(self) -> list[int]:
+        return [i for i, s in enumerate(self.status) if s is HoldStatus.LOST]
+
+    @property
+    def suspect(self) -> list[int]:
+        return [i for i, s in enumerate(self.status) if s is HoldStatus.SUSPECT]
+
+    # ------------------------------------------------------------------ the cycle
+    def update(self, t_s: float, joint_pos_rad: np.ndarray, joint_effort_nm: np.ndarray,
+               grippers: tuple[GripperState, ...], moving: bool, phase: str) -> Reaction:
+        """Estimate every foot's force, judge every supporting foot, grade the guard; returns its level.
+
+        ``moving``: the gait is moving the robot this cycle (a swing or a base move), so a supporting
+        foot should carry something. Losses found now are in :attr:`new_losses`.
+        """
+        if self.new_losses:
+            self.new_losses.clear()
+        foot_forces(joint_pos_rad, joint_effort_nm, self._geom, self._alpha, self.normals_base,
+                    self.force_raw_n, self.force_n, self.pull_n, self._primed)
+        p = self.p
+        worst, worst_i = 0.0, -1
+        for i in range(len(self.limbs)):
+            if not self.supporting[i] or self.status[i] is HoldStatus.LOST:
+                continue
+            g = grippers[i]
+            if g in _NOT_HELD:
+                self.declare_lost(i, t_s, phase, f"gripper reports {g.value}")
+                continue
+            f = self.force_n[i]
+            load = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+            if not math.isfinite(load):
+                continue  # no estimate this cycle (singular limb, bad effort): no evidence either way
+            pull = self.pull_n[i]
+            if pull > worst:
+                worst, worst_i = pull, i
+            if self.checking:
+                continue
+            if load < p.no_load_n and moving:
+                since = self._low_since[i]
+                if since is None:
+                    self._low_since[i] = t_s
+                elif t_s - since >= p.suspect_s - 1e-9 and self.status[i] is HoldStatus.HOLDING:
+                    self.status[i] = HoldStatus.SUSPECT
+                    self.evidence[i] = (f"gripper says holding but the foot carries {load:.4f} N "
+                                        f"(< {p.no_load_n:g} N) for {t_s - since:.3f} s while the robot moves")
+            elif load >= p.no_load_n:
+                self._low_since[i] = None
+        self.max_pull_n, self.max_pull_limb = worst, worst_i
+        self._grade(t_s, worst, worst_i)
+        return self.level
+
+    def declare_lost(self, i: int, t_s: float, phase: str, cause: str) -> None:
+        """Foot ``i`` holds no more: recorded once, for the controller to act on."""
+        if self.status[i] is HoldStatus.LOST:
+            return
+        self.status[i] = HoldStatus.LOST
+        self.evidence[i] = cause
+        loss = GripLoss(t_s, self.limbs[i], phase, cause)
+        self.losses.append(loss)
+        self.new_losses.append(loss)
+
+    def confirm(self, i: int, why: str) -> None:
+        """The active check found foot ``i`` holding."""
+        if self.status[i] is not HoldStatus.LOST and self.supporting[i]:
+            self.status[i] = HoldStatus.HOLDING
+            self.evidence[i] = why
+            self._low_since[i] = None
+
+    def _grade(self, t_s: float, pull: float, limb: int) -> None:
+        if not self.p.guard:
+            return
+        warn, slow, stop = self._thresholds
+        raw = _grade(pull, warn, slow, stop)
+        if raw >= self.level:
+            if raw > self.level:
+                self._set(t_s, raw, limb, pull)
+            self._level_since_s = t_s
+        elif t_s - self._level_since_s >= self.p.hold_s:
+            self._set(t_s, raw, limb, pull)
+            self._level_since_s = t_s
+
+    def _set(self, t_s: float, level: Reaction, limb: int, pull: float) -> None:
+        self.level = level
+        self.events.append(GripEvent(t_s, level, self.limbs[limb] if limb >= 0 else "", float(pull)))
+
+
+class HoldCheck:
+    """The active check of a set of holds: draw those feet inward until each resists, or is found loose.
+
+    Each checked foot is drawn toward the centroid of the support (in the base frame, along the
+    support, through its limb's Jacobian: dq = J^-1 dp), the draw growing at ``pull_check_m`` per
+    ``pull_check_s``. A foot whose resistance (its force along the draw, less what it carried when the
+    draw began) reaches ``pull_check_min_n`` holds: its draw stops growing there, so no hold is pulled
+    harder than that. A foot drawn the full ``pull_check_m`` without resisting is loose. Then every
+    draw is let go at the same rate. Drawn toward their own centroid, holding feet load each other and
+    nothing else (the pattern's forces and moments sum to zero).
+    """
+
+    def __init__(self, params: GripParams, n_joints: int) -> None:
+        self.p = params
+        self.offset_rad = np.zeros(n_joints)  # added to the joint targets while the check runs
+        self.active = False
+        self.limbs: list[int] = []
+        self._dq = np.zeros(n_joints)
+        self._u = np.zeros((0, 3))
+        self._base = np.zeros(0)
+        self._w = np.zeros(0)
+        self._best = np.zeros(0)
+        self._passed = np.zeros(0, dtype=bool)
+        self._releasing = False
+        self._t0 = 0.0
+        self._t_last = 0.0
+        self.resisted_n: dict[int, float] = {}
+
+    def start(self, t_s: float, limbs: list[int], feet_base_m: np.ndarray, jacobians: np.ndarray,
+              force_n: np.ndarray, centre_of: list[int], settle_s: float = 0.0) -> None:
+        """Begin checking ``limbs``; ``centre_of`` are the feet whose centroid they are drawn toward.
+        ``settle_s``: wait this long first (a robot that was moving comes to rest), then draw."""
+        self.limbs = list(limbs)
+        self.active = True
+        self._releasing = False
+        self._t0 = t_s + settle_s
+        self._t_last = self._t0
+        self._dq[:] = 0.0
+        self.offset_rad[:] = 0.0
+        centre = feet_base_m[centre_of].mean(axis=0)
+        n = len(limbs)
+        self._u = np.zeros((n, 3))
+        for k, i in enumerate(limbs):
+            d = centre - feet_base_m[i]
+            d[2] = 0.0  # along the support, not into or out of it
+            norm = float(np.linalg.norm(d))
+            self._u[k] = d / norm if norm > 1e-9 else 0.0
+            try:
+                self._dq[3 * i:3 * i + 3] = np.linalg.solve(jacobians[i], self.p.pull_check_m * self._u[k])
+            except np.linalg.LinAlgError:
+                self._dq[3 * i:3 * i + 3] = 0.0
+        self._base = np.array([float(force_n[i] @ self._u[k]) for k, i in enumerate(limbs)])
+        self._w = np.zeros(n)
+        self._best = np.zeros(n)
+        self._passed = np.zeros(n, dtype=bool)
+        self.resisted_n = {}
+
+    def update(self, t_s: float, force_n: np.ndarray) -> bool:
+        """Advance one cycle (sets :attr:`offset_rad`); True once the check is over (see ``resisted_n``)."""
+        if not self.active:
+            return False
+        if t_s < self._t0:  # settling: what each foot carries just before the draw is the baseline
+            for k, i in enumerate(self.limbs):
+                self._base[k] = float(force_n[i] @ self._u[k])
+            return False
+        dw = (t_s - self._t_last) / self.p.pull_check_s
+        self._t_last = t_s
+        if not self._releasing:
+            for k, i in enumerate(self.limbs):
+                resisted = float(force_n[i] @ self._u[k]) - self._base[k]
+                if resisted > self._best[k]:
+                    self._best[k] = resisted
+                if resisted >= self.p.pull_check_min_n:
+                    self._passed[k] = True
+                if not self._passed[k]:
+                    self._w[k] = min(self._w[k] + dw, 1.0)
+            if all(self._passed[k] or self._w[k] >= 1.0 for k in range(len(self.limbs))):
+                self._releasing = True
+        else:
+            self._w -= dw
+            np.maximum(self._w, 0.0, out=self._w)
+            if not self._w.any():
+                self.offset_rad[:] = 0.0
+                self.active = False
+                self.resisted_n = {i: float(self._best[k]) if self._passed[k] else min(float(self._best[k]),
+                                   self.p.pull_check_min_n * 0.999) for k, i in enumerate(self.limbs)}
+                return True
+        for k, i in enumerate(self.limbs):
+            w = _smooth(self._w[k])
+            self.offset_rad[3 * i:3 * i + 3] = w * self._dq[3 * i:3 * i + 3]
+        return False
+
+    def cancel(self) -> None:
+        self.active = False
+        self.offset_rad[:] = 0.0
+
+
+def _smooth(x: float) -> float:
+    """Quintic smoothstep on [0, 1]: no velocity or acceleration step at either end."""
+    x = min(max(x, 0.0), 1.0)
+    return x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)

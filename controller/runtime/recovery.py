@@ -1,0 +1,218 @@
+"""RECOVER: bring lost feet back to their footholds on the known terrain and grasp again, one at a time.
+
+The gait machine enters RECOVER once the robot stands still on the feet that still hold (a swing
+limb in the air lands and grasps first). For each lost foot, nearest its foothold first, the others
+frozen where they are:
+
+1. open its gripper (a silent loss still reports HOLDING: it must open before it can close again);
+2. move the foot back to its foothold: a smooth path in the base frame (quintic in time) lifted by
+   ``recover_lift_m`` along the surface normal half-way, so it does not drag over the rock;
+3. close; a gripper that closes on nothing opens, lowers the foot one grasp-probe step and closes
+   again, up to ``recover_attempts`` closes in all.
+
+Where the foothold is in the base frame comes from the feet that hold: their joint angles (FK) and
+their known footholds give the base pose (a least-squares rigid fit, three feet or more); with fewer,
+the foot goes back to where it was in the base frame when it was last known to hold. The path is
+computed once per attempt (closed-form IK of a few dozen points), never per cycle.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.backend import GripperCommand, GripperState
+from controller.planning.step import Trajectory
+from controller.robot.model import RobotModel
+from controller.runtime.grip import GripParams
+
+
+@dataclass(frozen=True)
+class RecoveryRecord:
+    """One lost foot's recovery: which, when it ended (s), whether it holds again, how many closes."""
+
+    limb: str
+    t_s: float
+    ok: bool
+    attempts: int
+    reason: str = ""
+
+
+class _Stage(enum.Enum):
+    OPEN = "open"
+    MOVE = "move"
+    CLOSE = "close"
+
+
+def rigid_fit(points_base: np.ndarray, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) with world = R base + t in the least-squares sense (Kabsch; 3 points or more)."""
+    pb = points_base.mean(axis=0)
+    pw = points_world.mean(axis=0)
+    H = (points_base - pb).T @ (points_world - pw)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, pw - R @ pb
+
+
+class Recovery:
+    """Runs the lost feet back, one at a time; the controller calls :meth:`update` every cycle."""
+
+    def __init__(self, params: GripParams, model: RobotModel, period_s: float, *, probe_m: float,
+                 margin_rad: float, open_timeout_s: float, close_timeout_s: float) -> None:
+        self.p = params
+        self.model = model
+        self.limbs = model.limbs
+        self.period_s = period_s
+        self.probe_m = probe_m
+        self.margin_rad = margin_rad
+        self.open_timeout_s = open_timeout_s
+        self.close_timeout_s = close_timeout_s
+        self.records: list[RecoveryRecord] = []
+        self.queue: list[int] = []
+        self.current = -1
+        self.active = False
+        self._stage = _Stage.OPEN
+        self._since = 0.0
+        self._attempts = 0
+        self._targets: dict[int, np.ndarray] = {}
+        self._normals: dict[int, np.ndarray] = {}
+        self._path: Trajectory | None = None
+        self._joint = np.zeros(12)
+        self._vel = np.zeros(12)
+
+    def start(self, t_s: float, lost: list[int], joints_rad: np.ndarray, feet_base_m: np.ndarray,
+              held: list[int], anchors_world_m: np.ndarray, remembered_base_m: np.ndarray,
+              normals_base: np.ndarray) -> None:
+        """Plan the order and the targets: ``anchors_world_m`` (4, 3) are the footholds; ``held`` the
+        feet that hold now; ``remembered_base_m`` (4, 3) each foot in the base frame when last held."""
+        if len(held) >= 3:
+            R, t = rigid_fit(feet_base_m[held], anchors_world_m[held])
+            targets = {i: R.T @ (anchors_world_m[i] - t) for i in lost}
+        else:
+            targets = {i: np.array(remembered_base_m[i], dtype=float) for i in lost}
+        self._targets = targets
+        self._normals = {i: np.array(normals_base[i], dtype=float) for i in lost}
+        self.queue = sorted(lost, key=lambda i: float(np.linalg.norm(feet_base_m[i] - targets[i])))
+        self.active = True
+        self.current = -1
+        self._next(t_s, joints_rad)
+
+    def add(self, i: int, target_base_m: np.ndarray, normal_base: np.ndarray) -> None:
+        """Foot ``i`` was lost while another recovered: it goes back after the ones queued."""
+        if i == self.current or i in self.queue:
+            return
+        self._targets[i] = np.array(target_base_m, dtype=float)
+        self._normals[i] = np.array(normal_base, dtype=float)
+        self.queue.append(i)
+
+    def _next(self, t_s: float, joints_rad: np.ndarray) -> None:
+        if not self.queue:
+            self.current = -1
+            self.active = False
+            return
+        self.current = self.queue.pop(0)
+        self._attempts = 0
+        self._stage = _Stage.OPEN
+        self._since = t_s
+
+    def _plan_path(self, joints_rad: np.ndarray, depth_m: float) -> str:
+        """The current foot's way to its target (lowered ``depth_m`` along -normal); '' or the reason it
+        has none."""
+        i = self.current
+        limb = self.limbs[i]
+        sl = slice(3 * i, 3 * i + 3)
+        start = self.model.limb_fk(limb, joints_rad[sl])
+        n = self._normals[i]
+        goal = self._targets[i] - depth_m * n
+        duration = self.p.recover_s if depth_m == 0.0 else max(0.3, 0.3 * self.p.recover_s)
+        k = max(4, int(round(duration / 0.02)))
+        s = np.linspace(0.0, 1.0, k + 1)
+        blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        lift = self.p.recover_lift_m if depth_m == 0.0 else 0.0
+        bump = 16.0 * (s * (1.0 - s)) ** 2  # 1 half-way, flat at both ends
+        pts = start + np.outer(blend, goal - start) + np.outer(lift * bump, n)
+        ang, ok = self.model.limb_ik_batch(limb, pts, self.margin_rad)
+        if not ok.all():
+            return f"{limb}: its foothold is out of reach from where the robot stands"
+        joints = np.repeat(joints_rad[None, :], k + 1, axis=0)
+        joints[:, sl] = ang
+        dt = duration / k
+        vel = np.gradient(joints, dt, axis=0)
+        vel[0] = vel[-1] = 0.0
+        acc = np.gradient(vel, dt, axis=0)
+        acc[0] = acc[-1] = 0.0
+        zero3 = np.zeros((k + 1, 3))
+        quat = np.tile([0.0, 0.0, 0.0, 1.0], (k + 1, 1))
+        self._path = Trajectory(dt_s=dt, joints_rad=joints, joint_vel_rad_s=vel, base_pos_m=zero3,
+                                base_quat_xyzw=quat, joint_acc_rad_s2=acc)
+        return ""
+
+    def update(self, t_s: float, grippers: tuple[GripperState, ...], joints_rad: np.ndarray,
+               target: np.ndarray, target_vel: np.ndarray, target_acc: np.ndarray,
+               commands: list[GripperCommand]) -> tuple[str, int]:
+        """One cycle: writes the current limb's targets and gripper command.
+
+        Returns (outcome, limb): outcome "" while a foot is on its way, "held" when ``limb`` holds again
+        (the next one starts), "done" when no lost foot is left, or the reason the recovery failed.
+        """
+        i = self.current
+        if i < 0:
+            return "done", -1
+        limb = self.limbs[i]
+        sl = slice(3 * i, 3 * i + 3)
+        state = grippers[i]
+        if self._stage is _Stage.OPEN:
+            if state is GripperState.OPEN:
+                why = self._plan_path(joints_rad, self._attempts * self.probe_m)
+                if why:
+                    return self._fail(t_s, why)
+                self._stage, self._since = _Stage.MOVE, t_s
+            elif state is GripperState.FAULT:
+                return self._fail(t_s, f"gripper {limb} reports a fault")
+            elif t_s - self._since > self.open_timeout_s:
+                return self._fail(t_s, f"gripper {limb} did not open in {self.open_timeout_s:g} s")
+            else:
+                commands[i] = GripperCommand.OPEN
+                return "", i
+        if self._stage is _Stage.MOVE:
+            path = self._path
+            tau = t_s - self._since
+            path.sample_into(min(tau, path.duration_s), self._joint, self._vel)
+            target[sl] = self._joint[sl]
+            target_vel[sl] = 0.0 if tau >= path.duration_s else self._vel[sl]
+            target_acc[sl] = 0.0
+            if tau >= path.duration_s:
+                self._stage, self._since = _Stage.CLOSE, t_s
+                self._attempts += 1
+                commands[i] = GripperCommand.CLOSE
+            return "", i
+        # CLOSE
+        end = self._path.joints_rad[-1]
+        target[sl] = end[sl]
+        target_vel[sl] = 0.0
+        target_acc[sl] = 0.0
+        if state is GripperState.HOLDING:
+            self.records.append(RecoveryRecord(limb, t_s, True, self._attempts))
+            self._next(t_s, joints_rad)
+            return "held", i
+        failed = state in (GripperState.EMPTY, GripperState.FAULT) or t_s - self._since > self.close_timeout_s
+        if not failed:
+            return "", i
+        if state is GripperState.FAULT or self._attempts >= self.p.recover_attempts:
+            why = "reports a fault" if state is GripperState.FAULT else f"no grasp after {self._attempts} closes"
+            return self._fail(t_s, f"gripper {limb} {why}")
+        self._stage, self._since = _Stage.OPEN, t_s  # open, go one probe step lower, close again
+        commands[i] = GripperCommand.OPEN
+        return "", i
+
+    def _fail(self, t_s: float, why: str) -> tuple[str, int]:
+        i = self.current
+        self.records.append(RecoveryRecord(self.limbs[i], t_s, False, self._attempts, why))
+        self.active = False
+        self.queue = []
+        self.current = -1
+        return why, i
+
