@@ -14,8 +14,16 @@ What is modelled, and how:
   step ahead: a semi-implicit spring, stable at 1 ms next to the PD servos, where the plain explicit
   spring grows a ~19 Hz oscillation). Every step, when |F| exceeds the holding force and F pulls the
   foot away from the surface (F . n < 0, n the surface normal at the anchor, F the force on the foot),
-  the gripper lets go for good: state EMPTY, a :class:`DetachmentEvent` recorded. Opening releases the
-  hold at once; closing in the air closes on nothing (EMPTY).
+  the grasp breaks: state EMPTY (closed on nothing), a :class:`DetachmentEvent` recorded (cause
+  "pull"). Opening releases the hold at once; closing in the air closes on nothing (EMPTY).
+- A gripper that lost its grasp is not lost for good: opened (OPENING, then OPEN) and closed again on
+  a foot touching the terrain, it holds again like any close (the controller's grasp retries do this).
+- :meth:`World.detach` is the injected loss (``detach`` faults, :mod:`sim.faults`): the rock under a
+  holding gripper crumbles, the hold goes at once. The gripper then reports EMPTY, as a real one
+  would, or, with ``silent=True``, keeps reporting HOLDING while it holds nothing (until it is opened).
+- The world judges whether the robot is still held: :attr:`World.holding_count` feet are held now, and
+  :attr:`World.adrift` turns true (for good) the first time fewer than two feet are held after the
+  spawn (:attr:`World.adrift_since_s`). At 1e-6 g nothing brings an adrift robot back.
 - Frames: pybullet's base pose is the base's principal inertial frame; every pose this class returns or
   takes is the URDF ``base_link`` frame (the controller's base frame), converted here.
 """
@@ -102,21 +110,33 @@ class Spawn:
     grasped: bool
 
 
+DETACH_CAUSES: tuple[str, ...] = ("pull", "injected")
+ADRIFT_BELOW = 2  # fewer feet held than this: the robot is adrift
+
+
 @dataclass(frozen=True)
 class DetachmentEvent:
-    """A gripper lost its grasp: when, which limb, and the hold force on the foot (world frame) then."""
+    """A gripper lost its grasp: when, which limb, and the hold force on the foot (world frame) then.
+
+    ``cause`` is "pull" when the hold force broke the grasp (the force is the one that broke it) and
+    "injected" for :meth:`World.detach` (the force is what the hold carried at the step before).
+    ``silent``: the gripper went on reporting HOLDING.
+    """
 
     t_s: float
     limb: str
     force_n: np.ndarray  # (3,)
     magnitude_n: float
     normal_n: float  # component along the outward surface normal (negative: pulling away)
+    cause: str = "pull"
+    silent: bool = False
 
 
 @dataclass
 class _Gripper:
     state: GripperState
     done_step: int = 0  # step at which closing/opening completes
+    lost: bool = False  # reports HOLDING but holds nothing (a silent detach), until it is opened
     anchor_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
 
@@ -193,10 +213,14 @@ class World:
         self._peak2_l = [0.0] * N_LIMBS
         self._test_force = np.zeros((N_LIMBS, 3))
         self._grippers = [_Gripper(GripperState.OPEN) for _ in LIMBS]
+        self._watch_adrift = False  # from the end of the spawn on
+        self.adrift_since_s: float | None = None
         self._sync_grippers()
         self.detachments: list[DetachmentEvent] = []
         self.spawn = self._spawn(np.asarray(spawn_xy_m, dtype=float), float(spawn_yaw_rad),
                                  foot_x_m, foot_y_m, height_m, grasped)
+        self._watch_adrift = True
+        self._note_holding()  # an ungrasped spawn is adrift from t = 0
 
     def _add_heightfield(self, hm: HeightMap) -> int:
         z = np.asarray(hm.z_m, dtype=float)
@@ -382,8 +406,19 @@ class World:
 
     @property
     def attached(self) -> np.ndarray:
-        """(4,) bool: which feet are held to the ground."""
+        """(4,) bool: which feet are held to the ground (a silently lost gripper reports HOLDING, is not)."""
         return np.array(self._held_l)
+
+    @property
+    def holding_count(self) -> int:
+        """How many feet are held to the ground now."""
+        return self._holding
+
+    @property
+    def adrift(self) -> bool:
+        """True once fewer than two feet were held at any physics step after the spawn (it stays true:
+        at 1e-6 g nothing brings the robot back; a re-grasp later does not undo it)."""
+        return self.adrift_since_s is not None
 
     @property
     def anchors_m(self) -> np.ndarray:
@@ -437,6 +472,7 @@ class World:
         elif command is GripperCommand.OPEN and g.state in (GripperState.HOLDING, GripperState.EMPTY,
                                                              GripperState.CLOSING):
             g.state = GripperState.OPENING  # the hold lets go as the gripper starts to open
+            g.lost = False
             g.done_step = self._step + int(round(self.params.gripper_open_s / self.dt_s))
         else:
             return
@@ -458,6 +494,7 @@ class World:
             self._sync_grippers()
             return False
         g.state = GripperState.HOLDING
+        g.lost = False
         g.anchor_m = np.array(foot_m, dtype=float)
         g.normal = np.asarray(self.terrain.normal(foot_m[0], foot_m[1]), dtype=float).reshape(3)
         self._sync_grippers()
@@ -543,13 +580,41 @@ class World:
                 still.append(i)
         self._ground_pending = still
 
-    def _detach(self, i: int, force: tuple[float, float, float]) -> None:
+    def detach(self, limb_index: int, *, silent: bool = False, cause: str = "injected") -> bool:
+        """The rock under a holding gripper crumbles: the foot's hold goes now.
+
+        The hold force is gone from the next physics step on, the foot gets its ground collision back
+        as on any release, and a :class:`DetachmentEvent` (``cause``, ``silent``) is recorded. The
+        gripper then reports EMPTY (closed on nothing, as a real gripper whose spines lost the rock),
+        or with ``silent`` goes on reporting HOLDING while holding nothing; an OPEN command opens it
+        as usual (OPENING, then OPEN) and a CLOSE after that grasps the terrain like any close.
+
+        Returns True when a hold was removed. A foot that is not held (in the air, opening, already
+        lost) has no rock to lose: nothing happens, nothing is recorded, False. A fault scheduled by
+        time may well land on a swinging foot, and the run must go on. SimError for a limb index
+        outside 0..3 or an unknown cause.
+        """
+        if not (isinstance(limb_index, (int, np.integer)) and 0 <= limb_index < N_LIMBS):
+            raise SimError(f"sim: detach: limb index must be 0..{N_LIMBS - 1} ({' '.join(LIMBS)}), got {limb_index!r}")
+        if cause not in DETACH_CAUSES:
+            raise SimError(f"sim: detach: cause must be one of {', '.join(DETACH_CAUSES)}, got {cause!r}")
+        i = int(limb_index)
+        if not self._held_l[i]:
+            return False
+        self._detach(i, self._hold_l[i], cause=cause, silent=silent)
+        return True
+
+    def _detach(self, i: int, force: tuple[float, float, float], *, cause: str = "pull",
+                silent: bool = False) -> None:
         g = self._grippers[i]
         f = np.array(force, dtype=float)
         self.detachments.append(DetachmentEvent(
             t_s=self.t_s, limb=LIMBS[i], force_n=f, magnitude_n=float(np.linalg.norm(f)),
-            normal_n=float(f @ g.normal)))
-        g.state = GripperState.EMPTY
+            normal_n=float(f @ g.normal), cause=cause, silent=silent))
+        if silent:
+            g.lost = True  # still HOLDING to whoever asks the gripper
+        else:
+            g.state = GripperState.EMPTY
         self._sync_grippers()
 
     def _sync_grippers(self) -> None:
@@ -561,7 +626,7 @@ class World:
         the palm out of a slope, the hold pulls it back, and both ratchet up to the holding limit with
         the servos doing nothing.
         """
-        self._held_l = [g.state is GripperState.HOLDING for g in self._grippers]
+        self._held_l = [g.state is GripperState.HOLDING and not g.lost for g in self._grippers]
         ground_off = getattr(self, "_ground_off", None)
         if ground_off is None:
             ground_off = self._ground_off = [False] * N_LIMBS
@@ -576,12 +641,21 @@ class World:
         if self._ground_pending:
             self._restore_ground_contacts()
         self._any_held = any(self._held_l)
+        self._note_holding()
         self._anchors_l = [tuple(float(v) for v in g.anchor_m) for g in self._grippers]
         self._normals_l = [tuple(float(v) for v in g.normal) for g in self._grippers]
         self._timers_pending = any(g.state in (GripperState.CLOSING, GripperState.OPENING)
                                    for g in self._grippers)
         self._test_l = [tuple(float(v) for v in f) for f in self._test_force]
         self._test_on = bool(self._test_force.any())
+
+    def _note_holding(self) -> None:
+        """Count the held feet and judge adrift. Runs wherever the held set can change (every gripper
+        state change goes through :meth:`_sync_grippers`), never in the physics step loop: between
+        changes the count cannot change, and every change is followed by the physics steps it lasts."""
+        self._holding = sum(self._held_l)
+        if self._holding < ADRIFT_BELOW and self._watch_adrift and self.adrift_since_s is None:
+            self.adrift_since_s = self.t_s
 
     def _update_grippers(self) -> None:
         for i, g in enumerate(self._grippers):
