@@ -5,18 +5,25 @@ period (an integer number of physics steps) of sim time; nothing reads a clock, 
 reproducible bit for bit for a given world and command sequence. The IMU is sampled once per period
 (the base's average acceleration over the period, minus gravity, and its angular velocity, both in
 the base frame, plus optional seeded noise and bias), so reading twice gives the same sample.
+
+Faults of the world (``detach``, ``detach-silent``: :mod:`sim.faults`) are scheduled here: each is
+applied at the first physics step whose time is at or after its ``at_s`` (a period that contains it
+is stepped in two pieces), so the world's event time is exact to the physics step whatever the
+control rate. :attr:`SimBackend.faults_injected` is their record. The bus kinds need emulated devices
+(``astroclimb hil``) and are refused.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
 from controller.backend import (N_JOINTS, N_LIMBS, BackendError, Command, GripperCommand, ImuSample,
                                 RobotState)
+from sim.faults import ActiveFault, FaultSpec, world_faults
 from sim.world import World
 
 
@@ -73,9 +80,14 @@ class SimBackend:
     lockstep: bool = True
 
     def __init__(self, world: World, imu: ImuParams = ImuParams(),
-                 on_period: Callable[[], None] | None = None) -> None:
-        """``on_period`` is called after every control period (ground-truth recording hooks in here)."""
+                 on_period: Callable[[], None] | None = None, faults: Sequence[FaultSpec] = ()) -> None:
+        """``on_period`` is called after every control period (ground-truth recording hooks in here).
+        ``faults``: world faults to inject (:meth:`add_fault`); a bus fault is a FaultError."""
         self.world = world
+        self._faults: list[tuple[int, ActiveFault]] = []  # (physics step it applies at, record), in order
+        self._next_fault_step = math.inf
+        for f in world_faults(faults):
+            self.add_fault(f)
         self.imu_params = imu
         self._on_period = on_period
         self._rng = np.random.default_rng(imu.seed)
@@ -84,6 +96,41 @@ class SimBackend:
         self._open = False
         self._closed = False
         self._imu = ImuSample(np.zeros(3), np.zeros(3))
+
+    def add_fault(self, spec: FaultSpec, target: str | None = None) -> ActiveFault:
+        """Schedule a world fault at the first physics step at or after ``spec.at_s`` (one already past
+        applies at the next step). Returns its record (the same object :attr:`faults_injected`
+        reports), with ``target`` as given or "world: the LIMB foot's hold"."""
+        (spec,) = world_faults([spec])
+        record = ActiveFault(spec, target or f"world: the {spec.limb} foot's hold")
+        step = max(0, math.ceil(spec.at_s / self.world.dt_s - 1e-9))
+        self._faults.append((step, record))
+        self._faults.sort(key=lambda e: e[0])  # stable: faults at one step apply in the order given
+        self._next_fault_step = self._pending_step()
+        return record
+
+    @property
+    def faults_injected(self) -> list[dict]:
+        """Every scheduled fault, in time order: flag text, kind, device, target, at_s, the sim time it
+        really started (None: not reached), and its effect ("hold released", or why nothing was)."""
+        return [r.as_dict() for _, r in self._faults]
+
+    def _pending_step(self) -> float:
+        return next((k for k, r in self._faults if r.started_s is None), math.inf)
+
+    def _inject_due(self) -> None:
+        """Apply every fault due at the world's current step."""
+        world = self.world
+        for k, r in self._faults:
+            if r.started_s is None and k <= world.steps:
+                r.started_s = world.t_s
+                limb = world.limbs.index(r.spec.limb)
+                silent = r.spec.kind == "detach-silent"
+                if world.detach(limb, silent=silent, cause="injected"):
+                    r.effect = "hold released; the gripper " + ("still reports holding" if silent else "reports empty")
+                else:
+                    r.effect = f"nothing to detach: the {r.spec.limb} foot was not held at {world.t_s:.3f} s"
+        self._next_fault_step = self._pending_step()
 
     @property
     def spawn(self):
@@ -134,7 +181,11 @@ class SimBackend:
         for i, g in enumerate(command.grippers):
             world.command_gripper(i, g)
         v0, _ = world.base_twist()
-        world.step(self._steps_per_period)
+        end = world.steps + self._steps_per_period
+        while self._next_fault_step < end:  # a fault inside this period: step to it, apply, go on
+            world.step(max(0, int(self._next_fault_step) - world.steps))
+            self._inject_due()
+        world.step(end - world.steps)
         v1, _ = world.base_twist()
         self._imu = self._sample_imu((v1 - v0) / self._period_s)
         if self._on_period is not None:

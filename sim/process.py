@@ -21,8 +21,9 @@ pickles (a pickled RobotState costs ~50 us each way; a vector a few).
 
 Ground truth stays readable in the parent through :class:`ProcessTruth`: ``latest`` rides back with
 the states (it lags the state by one control period: the child records after it answers), while
-``summary()``, ``arrays()`` and ``detachments`` are asked of the child, and fetched once more at
-``close()`` so they outlive it.
+``summary()`` (with ``holding_at_end`` and ``adrift``), ``arrays()``, ``detachments`` and the world
+faults injected (``faults_injected``; :attr:`SimSpec.faults` carries the schedule to the child) are
+asked of the child, and fetched once more at ``close()`` so they outlive it.
 
 Failures never hang the caller: a child that exits is ``BackendError("sim process exited with code
 N")``, one that does not answer within ``reply_timeout_s`` is ``BackendError("sim process did not
@@ -50,6 +51,7 @@ from controller.backend import (N_JOINTS, BackendError, Command, GripperCommand,
                                 ImuSample, RobotState)
 from controller.terrain import HeightMap
 from sim.backend import ImuParams, SimBackend, validate_command
+from sim.faults import FaultSpec, world_faults
 from sim.truth import _COLUMNS, GroundTruth, TruthSample, TruthSummary
 from sim.world import DetachmentEvent, Spawn, World, WorldParams
 
@@ -69,6 +71,11 @@ class SimSpec:
     grasped: bool = True
     truth_every: int = 1
     record_truth: bool = True  # False: the truth keeps its first sample (benchmarks of the backend alone)
+    faults: tuple[FaultSpec, ...] = ()  # world faults (detach, detach-silent) the backend injects
+
+    def __post_init__(self) -> None:
+        # checked here, in the caller: a bus fault is refused before a child process starts
+        object.__setattr__(self, "faults", world_faults(self.faults))
 
     def build(self, *, truth_on_period: bool = True) -> tuple[World, GroundTruth, SimBackend]:
         """The world, its ground truth and the backend over it; the in-process and the process-hosted
@@ -79,7 +86,7 @@ class SimSpec:
         try:
             truth = GroundTruth(world, every=self.truth_every)
             hook = truth.record if (self.record_truth and truth_on_period) else None
-            backend = SimBackend(world, self.imu, on_period=hook)
+            backend = SimBackend(world, self.imu, on_period=hook, faults=self.faults)
         except BaseException:
             world.close()
             raise
@@ -204,9 +211,9 @@ def _send_error(sock: socket.socket, text: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- child
-def _truth_report(truth: GroundTruth, with_arrays: bool) -> dict[str, Any]:
+def _truth_report(truth: GroundTruth, backend: SimBackend, with_arrays: bool) -> dict[str, Any]:
     return {"summary": truth.summary(), "detachments": truth.detachments, "latest": truth.latest,
-            "arrays": truth.arrays() if with_arrays else None}
+            "faults_injected": backend.faults_injected, "arrays": truth.arrays() if with_arrays else None}
 
 
 def _set_scheduling(rt_priority: int | None) -> str:
@@ -266,7 +273,7 @@ def _child_main(sock: socket.socket, spec: SimSpec, rt_priority: int | None = No
             request = pickle.loads(buf[1:n]) if tag == 80 else None  # b"P"
             if request is not None and request[0] == "close":
                 try:
-                    send_object(sock, ("final", _truth_report(truth, True)))
+                    send_object(sock, ("final", _truth_report(truth, backend, True)))
                 except Exception as exc:  # noqa: BLE001
                     _send_error(sock, f"{type(exc).__name__}: {exc}")
                 return
@@ -294,7 +301,7 @@ def _child_main(sock: socket.socket, spec: SimSpec, rt_priority: int | None = No
                     send_object(sock, ("state", state, truth.latest))
                     sent = truth.latest
                 elif request is not None and request[0] == "truth":
-                    send_object(sock, ("truth", _truth_report(truth, bool(request[1]))))
+                    send_object(sock, ("truth", _truth_report(truth, backend, bool(request[1]))))
                 else:
                     _send_error(sock, f"unknown request {bytes(buf[:min(n, 40)])!r}")
             except (BrokenPipeError, ConnectionResetError):
@@ -364,6 +371,11 @@ class ProcessTruth:
     def detachments(self) -> list[DetachmentEvent]:
         return list(self._report(False)["detachments"])
 
+    @property
+    def faults_injected(self) -> list[dict[str, Any]]:
+        """The child's :attr:`sim.backend.SimBackend.faults_injected`."""
+        return list(self._report(False)["faults_injected"])
+
 
 class SimProcessBackend:
     """:class:`sim.backend.SimBackend` in a child process, behind the same Backend interface (lockstep)."""
@@ -424,6 +436,11 @@ class SimProcessBackend:
     @property
     def control_period_s(self) -> float:
         return self._period_s
+
+    @property
+    def faults_injected(self) -> list[dict[str, Any]]:
+        """The world faults scheduled in the child and what became of them (kept past :meth:`close`)."""
+        return self.truth.faults_injected
 
     @property
     def pid(self) -> int | None:

@@ -6,6 +6,10 @@ period: base pose and twist, whole-robot CoM and its acceleration, each foot's h
 attached flags, the GIA margin (``controller.stability.gia_margin`` on the true state), the largest
 hold force over the attached grippers in the period (the paper's "maximum contact force"), and the
 distance walked. Samples are kept as columns in growing numpy arrays, so hours of 500 Hz stay cheap.
+
+Whether the robot is still held is judged by the world itself at every physics step (not only at the
+recorded samples): :class:`TruthSummary` carries ``holding_at_end``, ``adrift`` and ``adrift_since_s``
+from :class:`sim.world.World`. Injected detachments count in ``detachments`` like any other.
 """
 
 from __future__ import annotations
@@ -60,10 +64,13 @@ class TruthSummary:
     samples: int
     max_hold_force_n: float
     min_gia_margin_m_s2: float
-    detachments: int
+    detachments: int  # every grasp lost: broken by the pull or injected (``detach`` faults)
     distance_walked_m: float
     path_length_m: float
     max_body_contact_force_n: float
+    holding_at_end: int  # feet held to the ground when the summary was taken (the run's end)
+    adrift: bool  # fewer than two feet held at some physics step after the spawn
+    adrift_since_s: float | None  # the first such time (None: never)
 
 
 class GroundTruth:
@@ -145,4 +152,6 @@ class GroundTruth:
             min_gia_margin_m_s2=float(c["gia_margin_m_s2"].min()),
             detachments=len(self.world.detachments),
             distance_walked_m=float(c["distance_walked_m"][-1]), path_length_m=float(c["path_length_m"][-1]),
-            max_body_contact_force_n=float(np.linalg.norm(c["body_contact_force_n"], axis=1).max()))
+            max_body_contact_force_n=float(np.linalg.norm(c["body_contact_force_n"], axis=1).max()),
+            holding_at_end=self.world.holding_count, adrift=self.world.adrift,
+            adrift_since_s=self.world.adrift_since_s)
