@@ -25,6 +25,13 @@ is limp (setpoint = where it is); an MIT reply answers the command it follows wi
 that command is applied (as the firmware does); grippers report through their servo (position, Moving,
 Moving Status, Present Current), so the driver's grasp logic decides HOLDING/EMPTY, ``settle_s`` after
 the world's gripper holds.
+
+Faults (:mod:`hil.faults`, the grammar shared with ``sim``): the bus kinds act on the emulated devices at
+the first cycle at or after their time; the world kinds (``detach``, ``detach-silent``) are handed to
+the world's :class:`sim.backend.SimBackend`, which applies them at the exact physics step, as in
+``sim``. After a ``detach`` the world's gripper is closed on nothing, and its servo reports what a
+closed, empty gripper reports (at its closed position, not moving, no current): the driver reads EMPTY.
+After a ``detach-silent`` the world's gripper still says HOLDING, and so does its servo.
 """
 
 from __future__ import annotations
@@ -48,7 +55,7 @@ from drivers.mit_can import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, SET_ZERO
 from drivers.setup import LIMBS, GripperSetup, HardwareSetup, parse_hardware
 from hil.bno055_device import Bno055Device
 from hil.dynamixel_chain import DynamixelChain, EmulatedServo
-from hil.faults import ActiveFault, FaultSpec
+from hil.faults import ActiveFault, FaultSpec, limb_of
 from hil.mit_can_bus import EmulatedMitActuator, MitCanBus
 from hil.pty import DeviceLoop, HilError, WireDevice
 
@@ -206,7 +213,8 @@ class Rig:
         try:
             self.backend.open(self.period_s)
             self._build(latency_s)
-            self.faults = [ActiveFault(f, self._resolve(f)) for f in faults]
+            self.faults = [self.backend.add_fault(f, self._resolve(f)) if f.in_world
+                           else ActiveFault(f, self._resolve(f)) for f in faults]
         except BaseException:
             self.close()
             raise
@@ -283,6 +291,9 @@ class Rig:
 
     def _resolve(self, f: FaultSpec) -> str:
         """Which emulated device a fault names; HilError when it names none or the wrong kind."""
+        if f.in_world:  # the world's hold; the gripper servo (if any) reports what the world's gripper does
+            servo = next((g.servo.name for g in self.grippers if LIMBS[g.limb] == f.limb), None)
+            return f"world: the {f.limb} foot's hold" + (f" (gripper servo {servo})" if servo else "")
         obj = self._target(f)
         if f.kind == "stall":
             if not isinstance(obj, Bno055Device):
@@ -309,8 +320,8 @@ class Rig:
             if self.imu is None:
                 raise HilError(f"fault {f.text()}: this setup has no IMU")
             return self.imu
-        limb = d.removeprefix("gripper_").removeprefix("gripper ").removesuffix("_gripper")
-        if limb in LIMBS:
+        limb = limb_of(d)
+        if limb is not None:
             for g in self.grippers:
                 if LIMBS[g.limb] == limb:
                     return g
@@ -514,6 +525,8 @@ class Rig:
     def _apply_faults(self) -> None:
         t = self.t_s
         for f in self.faults:
+            if f.spec.in_world:
+                continue  # the world's SimBackend applies these at their physics step
             if f.started_s is None and t >= f.spec.at_s:
                 f.started_s = t
                 self._set_fault(f.spec, True)

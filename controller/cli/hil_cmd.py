@@ -1,7 +1,8 @@
 """`astroclimb hil`: the real controller and drivers, over ptys and a virtual CAN bus, on the simulated asteroid.
 
-``astroclimb hil`` takes the flags of ``astroclimb sim`` (same seed: the same terrain and spawn) plus
-``--fault KIND:DEVICE@T_S[:DURATION_S]`` / ``--scenario FILE``, and a config with a ``[hardware]``
+``astroclimb hil`` takes the flags of ``astroclimb sim`` (same seed: the same terrain and spawn), its
+``--fault KIND:DEVICE@T_S[:DURATION_S]`` / ``--scenario FILE`` with the bus faults of the emulated
+devices besides the world's (one grammar: :mod:`sim.faults`), and a config with a ``[hardware]``
 table (default ``hubrobo_hardware.toml``; ``hubrobo_can.toml`` for MIT CAN joints). The HIL wiring
 is derived from it at start-up: every Dynamixel bus and the BNO055 get a pty whose path replaces their
 port, every CAN channel a python-can ``virtual`` channel; IDs, models, baud rates, return delays come
@@ -20,10 +21,11 @@ import sys
 import threading
 import time
 from collections import OrderedDict
-from pathlib import Path
 from typing import Any
 
 from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
+from controller.cli.fault_args import add_fault_args
+from controller.cli.fault_args import faults_of as _faults_of
 from controller.config import CONFIG_DIR
 
 HIL_DEFAULT_CONFIG = CONFIG_DIR / "hubrobo_hardware.toml"
@@ -48,19 +50,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.set_defaults(config=HIL_DEFAULT_CONFIG, func=run_emulate)
 
 
-def add_fault_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fault", action="append", default=[], metavar="KIND:DEVICE@T_S[:DURATION_S]",
-                   help="inject a fault (repeatable); kinds: drop delay crc overload overheat silent no_grasp stall")
-    p.add_argument("--scenario", type=Path, default=None, help="TOML file of [[fault]] tables")
-
-
 def faults_of(args: argparse.Namespace) -> list:
+    """The flags' faults, parsed by the shared grammar; a malformed one is a HilError (hil.faults)."""
     from hil.faults import load_scenario, parse_fault
 
-    out = [parse_fault(t) for t in args.fault]
-    if args.scenario is not None:
-        out += load_scenario(args.scenario)
-    return out
+    return _faults_of(args, parse=parse_fault, load=load_scenario)
 
 
 class HilBackend:
@@ -170,9 +164,10 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
         sys.setswitchinterval(switch)
         rig.close()
     summary = walk_summary(result, args.planner)
-    summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], rig.sim.truth))
-    loop = result.loop
     stats = rig.stats()
+    summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], rig.sim.truth,
+                                 faults_injected=stats["faults_injected"]))
+    loop = result.loop
     buses = backend.bus_stats
     summary["hil"] = {
         "config": str(cfg.source),
@@ -206,8 +201,7 @@ def human_summary(r: dict[str, Any]) -> str:
                  f"write p50 {bc['write_p50_s'] * 1e3:.2f} ms; retries {h['retries']}, errors {h['bus_errors']}")
     lim = h["limits"]
     lines.append(f"  goals received      {lim['goals_checked']}, outside the joint limits: {lim['goals_outside_limits']}")
-    for f in h["faults_injected"]:
-        lines.append(f"  fault injected      {f['fault']} -> {f['target']} (started {f['started_s']}, ended {f['ended_s']})")
+    # the injected faults (bus and world) are listed by sim's summary above: the same records
     for f in h["device_faults_seen"][:12]:
         lines.append(f"  device fault        {f['device']}: {f['kind']}{' (fatal)' if f['fatal'] else ''} from "
                      f"t = {f['first_t_s']:.3f} s, {f['cycles']} cycles: {f['message'][:80]}")

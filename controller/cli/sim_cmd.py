@@ -9,13 +9,17 @@ from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from controller.cli.fault_args import add_fault_args
+
     p = sub.add_parser("sim", help="walk HubRobo across a simulated asteroid (pybullet) and print a summary")
     add_sim_args(p)
+    add_fault_args(p, world_only=True)
     p.set_defaults(func=run)
 
 
 def add_sim_args(p: argparse.ArgumentParser) -> None:
-    """The flags `sim` shares with `hil` and `compare`."""
+    """The flags `sim` shares with `hil` and `compare` (``--fault``/``--scenario`` are added by `sim` and
+    `hil` themselves: :mod:`controller.cli.fault_args`)."""
     add_config_arg(p)
     add_json_arg(p)
     p.add_argument("--planner", choices=("ramp", "baseline"), default="ramp",
@@ -58,12 +62,18 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     ``sim_process`` hosts the world in its own process (default: when paced to wall-clock, so the
     physics runs on another core while the loop sleeps; unpaced, the loop waits for the physics anyway).
     """
+    from controller.cli.fault_args import faults_of
     from controller.cli.sim_setup import build_sim
     from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
 
     check_sim_args(args)
+    faults = faults_of(args)  # before anything is built: a malformed or hil-only fault is one error line
+    if faults:
+        from sim.faults import world_faults
+
+        world_faults(faults, where="sim")
     if make_telemetry is None:
         from controller.cli.telemetry_args import telemetry_maker
 
@@ -73,7 +83,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
         sim_process = bool(args.realtime)
     # under realtime_os the loop runs SCHED_FIFO (priority 50); the world's process just below it
     setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                      truth_every=truth_every, process=sim_process, rt_priority=40 if realtime_os else None)
+                      truth_every=truth_every, process=sim_process, rt_priority=40 if realtime_os else None,
+                      faults=faults)
     backend = setup.backend
     steps = 4 * args.cycles
     try:
@@ -93,15 +104,24 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     if on_truth is not None:
         on_truth(setup.truth)
     summary = walk_summary(result, args.planner)
-    summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], setup.truth))
+    summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], setup.truth,
+                                 faults_injected=backend.faults_injected))
     summary["sim_process"] = not setup.in_process
     summary["warnings"] = summary["warnings"] + list(getattr(backend, "warnings", []))
     return summary
 
 
-def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: float, ground_truth: Any) -> dict[str, Any]:
-    """What only the world knows about a walk (distance, detachments, forces, GIA margin), for the
-    summary of `sim` and `hil` alike."""
+def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: float, ground_truth: Any,
+                  faults_injected: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """What only the world knows about a walk (distance, detachments, forces, GIA margin, whether it is
+    still held), for the summary of `sim` and `hil` alike.
+
+    ``detachments``: every grasp the world lost, with its ``cause`` ("pull": the hold force broke it;
+    "injected": a ``detach`` fault) and ``silent`` (the gripper went on reporting HOLDING).
+    ``holding_at_end``: feet held when the run ended; ``adrift``: fewer than two feet held at some
+    physics step (judged by the world at every step), first at ``adrift_since_s``.
+    ``faults_injected``: the faults' records (the backend's, or hil's rig's), as given.
+    """
     truth = ground_truth.summary()
     return {
         "terrain_seed": cfg.sim.terrain.seed if args.terrain_seed is None else args.terrain_seed,
@@ -112,8 +132,12 @@ def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: flo
         "sim_time_s": truth.duration_s,
         "distance_m": truth.distance_walked_m,
         "speed_m_s": truth.distance_walked_m / walking_s if walking_s > 0 else 0.0,
-        "detachments": [{"time_s": d.t_s, "limb": d.limb, "force_n": d.magnitude_n}
-                        for d in ground_truth.detachments],
+        "detachments": [{"time_s": d.t_s, "limb": d.limb, "force_n": d.magnitude_n, "cause": d.cause,
+                         "silent": d.silent} for d in ground_truth.detachments],
+        "holding_at_end": truth.holding_at_end,
+        "adrift": truth.adrift,
+        "adrift_since_s": truth.adrift_since_s,
+        "faults_injected": list(faults_injected or []),
         "max_contact_force_n": truth.max_hold_force_n,
         "max_body_contact_force_n": truth.max_body_contact_force_n,
         "min_gia_margin": truth.min_gia_margin_m_s2,
@@ -131,7 +155,15 @@ def human_summary(r: dict[str, Any]) -> str:
              f"  max contact force   {r['max_contact_force_n']:.3f} N   (holding limit {r['holding_force_n']:.2f} N)",
              f"  min GIA margin      {r['min_gia_margin']:.4g} m/s^2",
              f"  detachments         {len(r['detachments'])}"]
-    lines += [f"    t = {d['time_s']:.3f} s  {d['limb']}  {d['force_n']:.3f} N" for d in r["detachments"][:8]]
+    lines += [f"    t = {d['time_s']:.3f} s  {d['limb']}  {d['force_n']:.3f} N  ({d['cause']}"
+              + (", silent" if d["silent"] else "") + ")" for d in r["detachments"][:8]]
+    lines.append(f"  holding at end      {r['holding_at_end']} of 4 feet;  adrift: "
+                 + (f"yes, since t = {r['adrift_since_s']:.3f} s" if r["adrift"] else "no"))
+    for f in r["faults_injected"]:
+        started = "not reached" if f["started_s"] is None else f"started {f['started_s']:.3f} s"
+        lines.append(f"  fault injected      {f['fault']} -> {f['target']} ({started}"
+                     + (f", ended {f['ended_s']:.3f} s" if f["ended_s"] is not None else "")
+                     + (f": {f['effect']}" if f.get("effect") else "") + ")")
     order = ("normal", "warn", "slow", "stop")
     highest = max((e["level"] for e in r["monitor_events"]), key=order.index, default="")
     lines.append(f"  monitor events      {len(r['monitor_events'])}" + (f"  (highest: {highest})" if highest else ""))

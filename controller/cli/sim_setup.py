@@ -8,13 +8,14 @@ and never reads the controller's config; this module maps ``cfg.sim``, ``cfg.sim
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 from controller.config import Config
 from controller.terrain import HeightMap
 
 if TYPE_CHECKING:  # pragma: no cover
     from sim.backend import ImuParams, SimBackend
+    from sim.faults import FaultSpec
     from sim.process import ProcessTruth, SimProcessBackend, SimSpec
     from sim.truth import GroundTruth
     from sim.world import Spawn, World, WorldParams
@@ -86,7 +87,7 @@ def sim_spec(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | N
              hurst: float | None = None, terrain: HeightMap | None = None,
              spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
              grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
-             record_truth: bool = True) -> "SimSpec":
+             record_truth: bool = True, faults: "Sequence[FaultSpec]" = ()) -> "SimSpec":
     """The picklable recipe of the simulated robot :func:`build_sim` builds (arguments as there)."""
     from sim.process import SimSpec
 
@@ -96,14 +97,15 @@ def sim_spec(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | N
     return SimSpec(terrain=hm, world=world_params(cfg), imu=imu_params(cfg, seed=seed),
                    spawn_xy_m=tuple(spawn_xy_m), spawn_yaw_rad=spawn_yaw_rad, foot_x_m=st.foot_x_m,
                    foot_y_m=st.foot_y_m, height_m=st.height_m, grasped=grasped, truth_every=truth_every,
-                   record_truth=record_truth)
+                   record_truth=record_truth, faults=tuple(faults))
 
 
 def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | None = None,
               hurst: float | None = None, terrain: HeightMap | None = None,
               spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
               grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
-              record_truth: bool = True, process: bool = False, rt_priority: int | None = None) -> SimSetup:
+              record_truth: bool = True, process: bool = False, rt_priority: int | None = None,
+              faults: "Sequence[FaultSpec]" = ()) -> SimSetup:
     """The simulated robot on its asteroid, ready for ``backend.open(1 / cfg.loop.rate_hz)``.
 
     Args:
@@ -118,10 +120,12 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
             wall-clock; the same commands give the same states as in-process.
         rt_priority: with ``process``, run the world SCHED_FIFO at this priority (below a real-time
             loop's); default SCHED_BATCH.
+        faults: world faults (``detach``, ``detach-silent``: :mod:`sim.faults`) the backend injects at
+            their physics step; a bus fault is a ``sim.faults.FaultError`` (those are hil's).
     """
     spec = sim_spec(cfg, terrain_seed=terrain_seed, sigma_m=sigma_m, hurst=hurst, terrain=terrain,
                     spawn_xy_m=spawn_xy_m, spawn_yaw_rad=spawn_yaw_rad, grasped=grasped, imu_seed=imu_seed,
-                    truth_every=truth_every, record_truth=record_truth)
+                    truth_every=truth_every, record_truth=record_truth, faults=faults)
     if process:
         from sim.process import SimProcessBackend
 

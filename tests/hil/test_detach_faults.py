@@ -1,0 +1,115 @@
+"""``detach`` and ``detach-silent`` through the HIL rig: what the real driver reads from the emulated bytes.
+
+The world's hold goes at the fault's physics step, exactly as in ``sim`` (the world's SimBackend
+schedules it). After a ``detach`` the gripper servo answers what a closed, empty gripper answers (its
+closed position, no current), and the driver's grasp logic (``drivers/gripper.py``) reads EMPTY. After
+a ``detach-silent`` the servo keeps answering a holding grip and the driver reads HOLDING while the
+world holds nothing: only the force estimate, a pull check or the IMU can tell.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Iterator
+
+import pytest
+
+from controller.backend import Command, GripperCommand, GripperState
+from controller.cli.hil_cmd import hil_walk
+from controller.cli.sim_setup import build_sim
+from controller.terrain import HeightMap
+from drivers.hardware import HardwareBackend
+from hil.faults import HilFaultError, parse_fault
+from hil.pty import HilError
+from hil.rig import Rig
+from sim.faults import FaultError
+from tests.hil.conftest import walk_args
+
+LF, LH, RH, RF = range(4)
+RATE_HZ = 250.0
+KEEP = (GripperCommand.KEEP,) * 4
+
+
+@contextlib.contextmanager
+def _bench(cfg, *faults: str) -> Iterator[tuple[Rig, HardwareBackend]]:
+    """The rig on flat ground with ``faults``, and the real HardwareBackend over its ptys, open."""
+    rig = Rig(cfg, build_sim(cfg, terrain=HeightMap.flat(0.48, 0.005)), rate_hz=RATE_HZ,
+              faults=[parse_fault(f) for f in faults])
+    try:
+        rig.start()
+        hw = HardwareBackend(rig.backend_setup(), clock=lambda: rig.t_s)
+        try:
+            hw.open(1.0 / RATE_HZ)
+            yield rig, hw
+        finally:
+            hw.close()
+    finally:
+        rig.close()
+
+
+def _cycles(rig: Rig, hw: HardwareBackend, n: int, grippers=KEEP):
+    """``n`` control cycles holding the spawn stance (the first with ``grippers``); the last state."""
+    q = rig.world.spawn.joint_pos_rad
+    state = None
+    for k in range(n):
+        hw.write(Command(joint_pos_rad=q, grippers=grippers if k == 0 else KEEP))
+        state = hw.read()
+    return state
+
+
+def test_after_a_detach_the_driver_reads_an_empty_gripper_and_after_a_silent_one_a_holding_grip(dxl_cfg):
+    with _bench(dxl_cfg, "detach:rf@0.1", "detach-silent:lh@0.1") as (rig, hw):
+        state = _cycles(rig, hw, 20)  # 80 ms
+        assert state.grippers == (GripperState.HOLDING,) * 4 and rig.world.attached.all()
+        state = _cycles(rig, hw, 10)  # 120 ms: both holds went at 0.1 s
+        assert [(d.limb, d.t_s, d.silent) for d in rig.world.detachments] == [
+            ("rf", pytest.approx(0.1), False), ("lh", pytest.approx(0.1), True)]
+        assert rig.world.attached.tolist() == [True, False, True, False]
+        # the rf servo answers a closed, empty gripper: at its closed position, no current
+        rf = rig.grippers[RF]
+        assert rf.servo.get("present_position") == rf.logic.closed_ticks
+        assert rf.servo.get("present_current") == 0
+        # and the driver, from those bytes:
+        assert state.grippers[RF] is GripperState.EMPTY
+        assert state.grippers[LH] is GripperState.HOLDING  # silent: the servo still reports a grip
+        assert state.grippers[LF] is GripperState.HOLDING and state.grippers[RH] is GripperState.HOLDING
+        records = {f["fault"]: f for f in rig.stats()["faults_injected"]}
+        assert records["detach:rf@0.1"]["started_s"] == pytest.approx(0.1)
+        assert "gripper rf" in records["detach:rf@0.1"]["target"]
+        assert records["detach-silent:lh@0.1"]["effect"] == "hold released; the gripper still reports holding"
+
+
+def test_a_silently_lost_gripper_opened_and_closed_through_the_driver_holds_again(dxl_cfg):
+    with _bench(dxl_cfg, "detach-silent:lh@0.02") as (rig, hw):
+        _cycles(rig, hw, 10)
+        assert not rig.world.attached[LH] and hw.read().grippers[LH] is GripperState.HOLDING
+        open_cycles = int((dxl_cfg.sim.gripper_open_s + 0.05) * RATE_HZ)
+        state = _cycles(rig, hw, open_cycles, grippers=(KEEP[0], GripperCommand.OPEN, KEEP[2], KEEP[3]))
+        assert state.grippers[LH] is GripperState.OPEN
+        close_cycles = int((dxl_cfg.sim.gripper_close_s + 0.15) * RATE_HZ)
+        state = _cycles(rig, hw, close_cycles, grippers=(KEEP[0], GripperCommand.CLOSE, KEEP[2], KEEP[3]))
+        assert state.grippers[LH] is GripperState.HOLDING and rig.world.attached.all()
+        assert len(rig.world.detachments) == 1
+
+
+def test_a_hil_walk_reports_the_detach_like_sim(dxl_cfg):
+    # lh is the first to swing (from ~0.3 s); rf loses its rock at 0.2 s, while it supports
+    s = hil_walk(dxl_cfg, walk_args(faults=("detach:rf@0.2",), rate=RATE_HZ), max_s=0.4)
+    assert [(d["limb"], d["cause"], d["silent"]) for d in s["detachments"]] == [("rf", "injected", False)]
+    assert s["detachments"][0]["time_s"] == pytest.approx(0.2)
+    (f,) = s["faults_injected"]
+    assert s["hil"]["faults_injected"] == [f]  # one record, in both places
+    assert f["fault"] == "detach:rf@0.2" and f["started_s"] == pytest.approx(0.2)
+    assert "gripper rf" in f["target"] and f["effect"] == "hold released; the gripper reports empty"
+    # rf cannot be back by 0.4 s (a re-grasp is an open and a close, 0.2 s each, after it is found lost)
+    assert s["holding_at_end"] <= 3
+    assert s["adrift"] is (s["adrift_since_s"] is not None)
+
+
+def test_hil_faults_still_raise_hil_error_and_know_the_new_kinds(dxl_cfg):
+    for bad in ("detach:rf@1:2", "detach:lf_knee@1", "detach:rf"):
+        with pytest.raises(HilError):
+            parse_fault(bad)
+    with pytest.raises(FaultError):  # the same error is the shared grammar's too
+        parse_fault("detach:rf@1:2")
+    assert issubclass(HilFaultError, HilError) and issubclass(HilFaultError, FaultError)
