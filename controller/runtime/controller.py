@@ -116,6 +116,8 @@ class Controller:
         self._remembered = np.zeros((len(params.limbs), 3))  # each foot in the base frame when last held
         self.max_estimated_pull_n = 0.0
         self._requested_step = 0
+        self._base_move_after_recovery = False
+        self._refit_generation = 0
         if model is not None:
             self.grip = HoldEstimator(g, params.limbs, limb_constants(model.limb_geometry)[0], params.period_s)
             self.recovery = Recovery(g, model, params.period_s, probe_m=params.grasp_probe_m,
@@ -150,7 +152,7 @@ class Controller:
         grip_lost = self._watch_grips(state, phase) if self.grip is not None and state.valid else ""
         grip_level = self.grip.level if self.grip is not None else Reaction.NORMAL
         self.time_scale = self.p.slow_factor if max(level, grip_level) >= Reaction.SLOW else 1.0
-        if grip_level >= Reaction.STOP or (self.check.active and self._check_kind == "suspect"):
+        if grip_level >= Reaction.STOP:
             self.time_scale = 0.0  # pause: the trajectory's clock stops, Ruckig brings the joints to rest
         self._fetch_next_plan()
         if phase in (Phase.SWING, Phase.BASE_MOVE):
@@ -272,6 +274,7 @@ class Controller:
             self._freeze = False
         if old is Phase.RECOVER:
             self._recovery_result = ""
+            self._base_move_after_recovery = True
         if new is Phase.BASE_MOVE and self.plan is not None:
             if self._refit is not None:
                 self.plan = self._refit
@@ -280,6 +283,7 @@ class Controller:
             self._refit = None
             self._refit_asked = False
             self._base_move_stopped_s = 0.0
+            self._base_move_after_recovery = False
             # the next step starts where this one really ends: plan it now, from the fitted base move
             nxt = self.machine.step + 1
             if nxt < self.p.steps_total and nxt != self._requested_step:
@@ -314,11 +318,14 @@ class Controller:
             i = self.machine.limb_index
             limb = self.p.limbs[i]
             sl = slice(3 * i, 3 * i + 3)
-            if self._measured is not None and not self._foot_loaded(i):
+            # a foot lost while this one swung: the robot turns about the two feet left, so the landing
+            # foot reaches down until it holds (pressing on the rock turns the robot back toward it)
+            if self._measured is not None and (self.machine.recovery_pending or not self._foot_loaded(i)):
                 self._probe_depth += 1
             joints = self.plan.swing.joints_rad[-1]
             R = quat_to_rot(self.plan.swing.base_quat_xyzw[-1])
-            down_world = np.array([0.0, 0.0, -self._probe_depth * self.p.grasp_probe_m])
+            step = self.p.grasp_probe_m * (3.0 if self.machine.recovery_pending else 1.0)
+            down_world = np.array([0.0, 0.0, -self._probe_depth * step])
             foot = self.model.limb_fk(limb, joints[sl]) + R.T @ down_world
             self._probe_joints = self.model.limb_ik(limb, foot, margin_rad=self.p.limit_margin_rad, nearest=True)
             self._probe_for = attempt
@@ -342,13 +349,19 @@ class Controller:
         deadline); the base move may start when that fit is back."""
         if self.model is None or self.plan is None:
             return True
+        if self.grip is not None and (self.grip.suspect or self.check.judging):
+            return False  # a quiet support is checked before the base moves on it
         if self._refit is not None:
             return True
-        key = ("refit", self.machine.step)
+        key = ("refit", self.machine.step, self._refit_generation)
         if not self._refit_asked:
             if state.grippers[self.machine.limb_index] is not GripperState.HOLDING:
                 return False
-            feet = self.model.feet_in_base(state.joint_pos_rad)  # FK: ~15 us, fine in the loop
+            # FK: ~15 us, fine in the loop. After a recovery the servos are loaded (the robot stood on
+            # fewer feet, then grasped again): fit to what they are told, so the move keeps their load
+            # as it is instead of letting it go at once
+            joints = self.smoother.position_rad if self._base_move_after_recovery else state.joint_pos_rad
+            feet = self.model.feet_in_base(joints)
             self.worker.submit(key, RefitBaseMove(self.plan, feet, self.p.limit_margin_rad,
                                                   start_s=self._base_move_stopped_s))
             self._refit_asked = True
@@ -433,9 +446,14 @@ class Controller:
             if self.check.update(t, g.force_n):
                 self._check_done(t, phase)
         elif phase not in TERMINAL and phase is not Phase.RECOVER:
-            if g.suspect:  # draw every supporting foot: the pattern stays balanced, each hold resists fully
-                self._start_check(state, [i for i in range(len(g.limbs)) if g.supporting[i]
-                                          and g.status[i] is not HoldStatus.LOST], "suspect")
+            li = self.machine.limb_index
+            if g.suspect and phase is Phase.GRASP and state.grippers[li] is GripperState.HOLDING:
+                # a support went quiet mid-swing: pausing the swing there would leave the robot on two
+                # feet, a hinge it turns about; the swing lands first, then every hold is drawn at once
+                # (the pattern stays balanced, each hold resists fully) before the base moves
+                feet = [i for i in range(len(g.limbs)) if (g.supporting[i] or i == li)
+                        and g.status[i] is not HoldStatus.LOST]
+                self._start_check(state, feet, "suspect", centre=feet)
             elif self.machine.confirming and not self._holds_confirmed:
                 swing = self.machine.limb_index
                 standing = [i for i in range(len(g.limbs)) if g.supporting[i] and i != swing
@@ -447,14 +465,15 @@ class Controller:
         first = g.new_losses[0]
         return f"{first.limb} lost: {first.cause}"
 
-    def _start_check(self, state: RobotState, limbs: list[int], kind: str) -> None:
+    def _start_check(self, state: RobotState, limbs: list[int], kind: str, centre: list[int] | None = None) -> None:
         g = self.grip
         if not limbs:
             self._holds_confirmed = kind == "confirm" or self._holds_confirmed
             return
         q = state.joint_pos_rad
         jac = self.model.dynamics(self.model.configuration(q)).J_m  # once per check, not per cycle
-        centre = [i for i in range(len(g.limbs)) if g.supporting[i] and g.status[i] is not HoldStatus.LOST]
+        if centre is None:
+            centre = [i for i in range(len(g.limbs)) if g.supporting[i] and g.status[i] is not HoldStatus.LOST]
         self.check.start(state.t_s, limbs, self.model.feet_in_base(q), jac, g.force_n, centre,
                          settle_s=self.p.grip.settle_s if kind == "suspect" else 0.0)
         g.checking = True
@@ -519,6 +538,9 @@ class Controller:
             if self.plan is not None:
                 self._anchors[li] = self.plan.foothold_world_m
         if new is Phase.RECOVER and old is not Phase.RECOVER:
+            # a base move fitted before the loss is stale: fit again once every foot holds
+            self._refit, self._refit_asked = None, False
+            self._refit_generation += 1
             self._start_recovery(state)
 
     def _start_recovery(self, state: RobotState) -> None:

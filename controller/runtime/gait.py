@@ -102,6 +102,7 @@ class GaitStateMachine:
         self._stopping = ""  # controlled stop pending until the feet are safe
         self.confirm_holds = False  # RELEASE waits for holds_confirmed before unloading
         self.resume_after_recovery = True
+        self.extra_recovery_retries = 4
         self._confirmed = True
         self._recover_pending = ""  # a loss found in SWING/GRASP: RECOVER once the swing limb holds
         self._resume: Phase = Phase.WAIT  # where the gait goes back to after a recovery
@@ -185,6 +186,11 @@ class GaitStateMachine:
             self._opened = True
             self.since_s = t_s
             self.gripper_commands[self.limb_index] = GripperCommand.OPEN
+
+    @property
+    def recovery_pending(self) -> bool:
+        """A supporting foot was lost while this step's limb swung: it lands and grasps, then RECOVER."""
+        return bool(self._recover_pending)
 
     @property
     def confirming(self) -> bool:
@@ -313,7 +319,9 @@ class GaitStateMachine:
         self._open_when_unloaded(t_s)  # at once when unload_s is 0
 
     def _start_grasp(self) -> None:
-        self._retries_left = self.timeouts.grasp_retries
+        # a foot lost while this one swung leaves the robot on two feet, turning about them: the landing
+        # foot may have to reach further down (each retry probes one step lower), so it gets more tries
+        self._retries_left = self.timeouts.grasp_retries + (self.extra_recovery_retries if self._recover_pending else 0)
         self.grasp_attempt = 0
         self._regrasp_opening = False
         self.gripper_commands[self.limb_index] = GripperCommand.CLOSE

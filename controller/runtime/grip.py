@@ -278,8 +278,14 @@ class HoldCheck:
         self._passed = np.zeros(n, dtype=bool)
         self.resisted_n = {}
 
+    @property
+    def judging(self) -> bool:
+        """The draw is still growing: no verdict yet."""
+        return self.active and not self._releasing
+
     def update(self, t_s: float, force_n: np.ndarray) -> bool:
-        """Advance one cycle (sets :attr:`offset_rad`); True once the check is over (see ``resisted_n``)."""
+        """Advance one cycle (sets :attr:`offset_rad`); True on the cycle the verdict is reached (see
+        ``resisted_n``); the draws are then let go over the following cycles (:attr:`active` until then)."""
         if not self.active:
             return False
         if t_s < self._t0:  # settling: what each foot carries just before the draw is the baseline
@@ -297,21 +303,23 @@ class HoldCheck:
                     self._passed[k] = True
                 if not self._passed[k]:
                     self._w[k] = min(self._w[k] + dw, 1.0)
-            if all(self._passed[k] or self._w[k] >= 1.0 for k in range(len(self.limbs))):
+            verdict = all(self._passed[k] or self._w[k] >= 1.0 for k in range(len(self.limbs)))
+            if verdict:  # every foot has resisted or been drawn the whole way: judge now, then let go
                 self._releasing = True
+                self.resisted_n = {i: float(self._best[k]) if self._passed[k] else min(float(self._best[k]),
+                                   self.p.pull_check_min_n * 0.999) for k, i in enumerate(self.limbs)}
         else:
+            verdict = False
             self._w -= dw
             np.maximum(self._w, 0.0, out=self._w)
             if not self._w.any():
                 self.offset_rad[:] = 0.0
                 self.active = False
-                self.resisted_n = {i: float(self._best[k]) if self._passed[k] else min(float(self._best[k]),
-                                   self.p.pull_check_min_n * 0.999) for k, i in enumerate(self.limbs)}
-                return True
+                return False
         for k, i in enumerate(self.limbs):
             w = _smooth(self._w[k])
             self.offset_rad[3 * i:3 * i + 3] = w * self._dq[3 * i:3 * i + 3]
-        return False
+        return verdict
 
     def cancel(self) -> None:
         self.active = False
