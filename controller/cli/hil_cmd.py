@@ -167,6 +167,9 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     stats = rig.stats()
     summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], rig.sim.truth,
                                  faults_injected=stats["faults_injected"]))
+    from controller.cli.grip_report import add_detection_latency
+
+    add_detection_latency(summary)
     loop = result.loop
     buses = backend.bus_stats
     summary["hil"] = {

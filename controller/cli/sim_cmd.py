@@ -106,6 +106,9 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     summary = walk_summary(result, args.planner)
     summary.update(truth_summary(cfg, args, steps, summary["walking_time_s"], setup.truth,
                                  faults_injected=backend.faults_injected))
+    from controller.cli.grip_report import add_detection_latency
+
+    add_detection_latency(summary)
     summary["sim_process"] = not setup.in_process
     summary["warnings"] = summary["warnings"] + list(getattr(backend, "warnings", []))
     return summary

@@ -200,10 +200,9 @@ class GaitStateMachine:
     def _tick_release(self, g: GaitInputs) -> None:
         if not self._opened:
             if not self._confirmed:
-                if not g.holds_confirmed:
+                if not g.holds_confirmed:  # the check runs while the swing limb unloads
                     return
                 self._confirmed = True
-                self.since_s = g.t_s  # the unload starts now
             self._open_when_unloaded(g.t_s)
             return
         state = g.grippers[self.limb_index]

@@ -60,3 +60,16 @@ def test_bad_flags_are_one_clear_error_line():
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == ["astroclimb: error: --hurst: expected a number in (0, 1), got 1.5"]
+
+
+def test_a_gripper_lost_mid_swing_is_found_the_next_cycle():
+    """The rock under rf crumbles while rh swings (issue 14's case): the controller finds rf lost the
+    next cycle, in the swing, from its gripper's report; the robot is never held by fewer than two feet.
+    (Whether the recovery then succeeds depends on how the robot turns about the two feet left: see the
+    README's grip section; it is not asserted here.)"""
+    s = simulate(load_config(), sim_args(fault=["detach:rf@5.0"], scenario=None))
+    first = s["grip_losses"][0]
+    assert (first["limb"], first["phase"], first["cause"]) == ("rf", "swing", "gripper reports empty")
+    assert first["detected_after_s"] <= 0.02
+    assert s["recoveries"] and s["recoveries"][0]["limb"] == "rf"
+    assert not s["adrift"]
