@@ -5,6 +5,9 @@ cycle at a time in lockstep; the final state must be a hold with every gripper c
 and no command may ever leave the controller with NaN or outside the joint limits.
 """
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 
@@ -13,6 +16,7 @@ from controller.config import load_config
 from controller.planning.step import StanceState
 from controller.runtime.controller import Controller
 from controller.runtime.gait import Phase
+from controller.runtime.grip import GripParams
 from controller.runtime.loop import FixedRateLoop
 from controller.runtime.params import controller_params
 from controller.runtime.planner_worker import PlannerWorker
@@ -27,6 +31,9 @@ DT = 1.0 / RATE_HZ
 def make(model, script=None, steps=4, planner=None, deterministic=True, holding=True, stop=None, refit=False):
     cfg = load_config()
     params = controller_params(cfg, model, steps, rate_hz=RATE_HZ)
+    # the fake backend reports no joint efforts: its feet could never resist a hold check, nor carry a
+    # swing's reaction, so the grip's load evidence is off here (tests/controller/runtime/test_grip.py)
+    params = dataclasses.replace(params, grip=GripParams(check_holds=False, suspect_s=math.inf))
     backend = FakeBackend(params.init_joints_rad, DT, script, holding=holding)
     planner = planner or FakePlanner(DT)
     worker = PlannerWorker(lambda: planner, deterministic=deterministic)
