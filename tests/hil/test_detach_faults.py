@@ -95,8 +95,11 @@ def test_a_silently_lost_gripper_opened_and_closed_through_the_driver_holds_agai
 def test_a_hil_walk_reports_the_detach_like_sim(dxl_cfg):
     # lh is the first to swing (from ~0.3 s); rf loses its rock at 0.2 s, while it supports
     s = hil_walk(dxl_cfg, walk_args(faults=("detach:rf@0.2",), rate=RATE_HZ), max_s=0.4)
-    assert [(d["limb"], d["cause"], d["silent"]) for d in s["detachments"]] == [("rf", "injected", False)]
+    # the first event is the injected one (what the controller does about it may add others)
+    assert (s["detachments"][0]["limb"], s["detachments"][0]["cause"], s["detachments"][0]["silent"]) == \
+        ("rf", "injected", False)
     assert s["detachments"][0]["time_s"] == pytest.approx(0.2)
+    assert s["grip_losses"][0]["limb"] == "rf" and s["grip_losses"][0]["detected_after_s"] <= 0.02
     (f,) = s["faults_injected"]
     assert s["hil"]["faults_injected"] == [f]  # one record, in both places
     assert f["fault"] == "detach:rf@0.2" and f["started_s"] == pytest.approx(0.2)
