@@ -9,16 +9,26 @@ Two workers share one interface: :class:`PlannerWorker` (a thread: cheap to star
 runs) and :class:`ProcessPlannerWorker` (a process: for a loop paced to wall-clock, where a planning
 thread would hold the interpreter lock through long C calls and make the loop wake late). Jobs are
 small picklable objects that get the worker's own planner.
+
+Every request gets an answer. A plan that comes back with a NaN or an infinity in its setpoints is a
+failed outcome (caught here, before the step starts and a gripper opens, not mid-swing). A planner
+that dies (a process killed, a thread ended) fails every request it still owed, and every later one,
+with the reason ("planner process died (exit code -9, killed by SIGKILL)"): the controller's existing
+paths turn a failed outcome into HOLD with that reason, instead of waiting forever. A poll for a key
+that nothing will answer (never requested, or already taken) returns None at once, even when
+deterministic.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+import signal
 import threading
 import time
 import traceback
 from dataclasses import dataclass
+from multiprocessing.connection import wait as mp_wait
 from typing import Callable, Hashable
 
 import numpy as np
@@ -27,6 +37,7 @@ from controller.child_env import background, one_blas_thread
 from controller.errors import AstroclimbError
 from controller.planning.basemove import refit_base_move
 from controller.planning.step import StanceState, StepPlan, StepPlanner
+from controller.robot.describe import JOINT_ROLES, LIMBS
 
 
 @dataclass(frozen=True)
@@ -67,10 +78,35 @@ class RefitBaseMove:
 Job = Callable[[StepPlanner], StepPlan]
 
 
+JOINT_NAMES = tuple(f"{limb}_{role}" for limb in LIMBS for role in JOINT_ROLES)
+
+
+def plan_defect(plan: StepPlan) -> str:
+    """What makes ``plan`` unfit to execute (a non-finite setpoint), or "" when it is fit."""
+    for phase, traj in (("swing", plan.swing), ("base move", plan.base_move)):
+        for what in ("joints_rad", "joint_vel_rad_s", "joint_acc_rad_s2"):
+            values = getattr(traj, what)
+            if values is None:
+                continue
+            values = np.asarray(values, dtype=float)
+            if values.size and not np.isfinite(values).all():
+                k, j = (int(i) for i in np.argwhere(~np.isfinite(values.reshape(len(values), -1)))[0])
+                joint = JOINT_NAMES[j] if values.ndim == 2 and values.shape[1] == len(JOINT_NAMES) else f"column {j}"
+                return (f"the {phase} has a non-finite {what} ({float(values[k].reshape(-1)[j])}) at "
+                        f"t = {k * traj.dt_s:.3f} s, {joint}")
+    if not np.isfinite(np.asarray(plan.end.joints_rad, dtype=float)).all():
+        return "the step's end stance has a non-finite joint angle"
+    return ""
+
+
 def _run_job(planner: StepPlanner, key: Hashable, job: Job) -> PlanOutcome:
     t0 = time.perf_counter()
     try:
-        return PlanOutcome(key, job(planner), wall_s=time.perf_counter() - t0)
+        plan = job(planner)
+        defect = plan_defect(plan)
+        if defect:
+            return PlanOutcome(key, None, f"plan refused: {defect}", time.perf_counter() - t0)
+        return PlanOutcome(key, plan, wall_s=time.perf_counter() - t0)
     except AstroclimbError as exc:
         return PlanOutcome(key, None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - a planner bug must hold the robot, not kill the worker
@@ -78,20 +114,43 @@ def _run_job(planner: StepPlanner, key: Hashable, job: Job) -> PlanOutcome:
 
 
 class _Outcomes:
-    """Finished outcomes by key, with the waiting rule both workers share."""
+    """Finished outcomes by key, the keys still owed, and the waiting rule both workers share."""
 
     def __init__(self, deterministic: bool) -> None:
         self.deterministic = deterministic
         self._done: dict[Hashable, PlanOutcome] = {}
+        self._pending: set[Hashable] = set()  # submitted, not answered yet
         self._cond = threading.Condition()
         self.alive = True
+        self.failure = ""  # why the worker can answer nothing more ("" while it serves)
         self.planned_wall_s: list[float] = []
+
+    def expect(self, key: Hashable) -> bool:
+        """Note that ``key`` was submitted; False (and a failed outcome for it) if the worker is gone."""
+        with self._cond:
+            if self.failure:
+                self._done[key] = PlanOutcome(key, None, self.failure)
+                self._cond.notify_all()
+                return False
+            self._pending.add(key)
+            return True
 
     def put(self, outcome: PlanOutcome) -> None:
         with self._cond:
             self._done[outcome.step] = outcome
+            self._pending.discard(outcome.step)
             if isinstance(outcome.step, int):
                 self.planned_wall_s.append(outcome.wall_s)
+            self._cond.notify_all()
+
+    def fail(self, reason: str) -> None:
+        """The worker died: every key still owed, and every later one, fails with ``reason``."""
+        with self._cond:
+            if not self.failure:
+                self.failure = reason
+            for key in self._pending:
+                self._done[key] = PlanOutcome(key, None, self.failure)
+            self._pending.clear()
             self._cond.notify_all()
 
     def stop(self) -> None:
@@ -99,15 +158,20 @@ class _Outcomes:
             self.alive = False
             self._cond.notify_all()
 
+    def pending(self, key: Hashable) -> bool:
+        with self._cond:
+            return key in self._pending
+
     def poll(self, key: Hashable) -> PlanOutcome | None:
         with self._cond:
-            if self.deterministic:
-                self._cond.wait_for(lambda: key in self._done or not self.alive)
+            if self.deterministic:  # wait only for an answer that will come
+                self._cond.wait_for(lambda: key in self._done or key not in self._pending or not self.alive)
             return self._done.get(key)
 
     def discard(self, key: Hashable) -> None:
         with self._cond:
             self._done.pop(key, None)
+            self._pending.discard(key)
 
 
 class _Worker:
@@ -125,12 +189,20 @@ class _Worker:
         self.submit(step, PlanStep(start, limb))
 
     def submit(self, key: Hashable, job: Job) -> None:
-        """Queue any planning job (it gets the worker's own planner); poll ``key`` for its outcome."""
-        self._requests.put((key, job))
+        """Queue any planning job (it gets the worker's own planner); poll ``key`` for its outcome.
+        A worker that has died answers at once, with the reason."""
+        if self._out.expect(key):
+            self._requests.put((key, job))
 
     def poll(self, key: Hashable) -> PlanOutcome | None:
-        """The outcome for ``key`` if it is finished (waits for it only when deterministic)."""
+        """The outcome for ``key`` if it is finished (waits for it only when deterministic, and only
+        when an answer is owed); a failed outcome, with the reason, if the worker died."""
         return self._out.poll(key)
+
+    @property
+    def failure(self) -> str:
+        """Why this worker can plan nothing more ("" while it serves)."""
+        return self._out.failure
 
     def discard(self, key: Hashable) -> None:
         self._out.discard(key)
@@ -171,38 +243,60 @@ class PlannerWorker(_Worker):
             self._out.stop()
             return
         ready.set()
-        while True:
-            item = self._requests.get()
-            if item is None:
-                return
-            self._out.put(_run_job(planner, *item))
+        try:
+            while True:
+                item = self._requests.get()
+                if item is None:
+                    return
+                self._out.put(_run_job(planner, *item))
+        except BaseException as exc:  # a job that raised past _run_job (SystemExit, ...): answer what is owed
+            self._out.fail(f"planner thread ended: {type(exc).__name__}: {exc}")
+            raise
 
 
-def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, results: mp.Queue,
+def _process_main(make_planner: Callable[[], StepPlanner], requests: mp.Queue, results,
                   niceness: int = 10) -> None:
     """The planning process: build the planner once, then serve jobs until told to stop.
 
     It runs below the loop's priority (``niceness``): planning is background work, and on a machine
-    with few cores the loop must win the CPU whenever both want it.
+    with few cores the loop must win the CPU whenever both want it. It ignores SIGINT: a Ctrl-C at
+    the terminal reaches the whole process group, and the walk it stops still plans (the base move
+    re-fit of the step it finishes); the parent ends this process with :meth:`ProcessPlannerWorker.close`.
+    ``results`` is the write end of a pipe: when this process ends, however it ends, the parent reads EOF.
     """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     background(niceness)
     try:
         planner = make_planner()
     except Exception as exc:  # noqa: BLE001 - reported to the parent's start()
-        results.put(("startup", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
+        results.send(("startup", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
         return
-    results.put(("startup", ""))
+    results.send(("startup", ""))
     while True:
         item = requests.get()
         if item is None:
             return
-        results.put(("outcome", _run_job(planner, *item)))
+        results.send(("outcome", _run_job(planner, *item)))
+
+
+def _died(code: int | None) -> str:
+    """The failed outcome's reason for a planner process that ended with exit code ``code``."""
+    if code is None:
+        return "planner process died (its pipe closed)"
+    if code < 0:
+        try:
+            return f"planner process died (exit code {code}, killed by {signal.Signals(-code).name})"
+        except ValueError:
+            pass
+    return f"planner process died (exit code {code})"
 
 
 class ProcessPlannerWorker(_Worker):
     """The same worker in its own process: planning never competes with the loop for the interpreter.
 
     ``make_planner`` and the jobs must be picklable (a module-level class or function, not a closure).
+    Outcomes come back on a pipe that a receiver thread reads; the pipe's EOF is the process's end,
+    noticed at once (and :meth:`poll` also asks the OS whether it is still there).
     """
 
     def __init__(self, make_planner: Callable[[], StepPlanner], *, deterministic: bool = False,
@@ -211,60 +305,102 @@ class ProcessPlannerWorker(_Worker):
         self.deterministic = deterministic
         self._ctx = mp.get_context(start_method)
         self._requests: mp.Queue = self._ctx.Queue()
-        self._results: mp.Queue = self._ctx.Queue()
+        self._conn = None  # the read end of the results pipe
         self._out = _Outcomes(deterministic)
         self._proc: mp.process.BaseProcess | None = None
         self._receiver: threading.Thread | None = None
+        self._closing = False
+
+    @property
+    def process(self) -> mp.process.BaseProcess | None:
+        """The planning process (None before :meth:`start` and after :meth:`close`), for a supervisor."""
+        return self._proc
+
+    @property
+    def pid(self) -> int | None:
+        """The planning process's id (None before :meth:`start`)."""
+        return None if self._proc is None else self._proc.pid
 
     def start(self, timeout_s: float = 120.0) -> None:
-        self._proc = self._ctx.Process(target=_process_main, args=(self._make, self._requests, self._results),
+        recv, send = self._ctx.Pipe(duplex=False)
+        self._conn = recv
+        self._proc = self._ctx.Process(target=_process_main, args=(self._make, self._requests, send),
                                        name="astroclimb-planner", daemon=True)
-        with one_blas_thread():
-            self._proc.start()
-        deadline = time.monotonic() + timeout_s
-        while True:  # wait for its word, but notice at once if it died instead
-            try:
-                kind, error = self._results.get(timeout=0.2)
-                break
-            except queue.Empty:
-                if not self._proc.is_alive():
-                    code = self._proc.exitcode
-                    self.close()
-                    raise AstroclimbError(f"planner process died while starting (exit code {code})") from None
-                if time.monotonic() > deadline:
-                    self.close()
-                    raise AstroclimbError(f"planner process did not start within {timeout_s:.0f} s") from None
+        try:
+            with one_blas_thread():
+                self._proc.start()
+        finally:
+            send.close()  # the write end lives in the child only: its end reads as EOF here
+        # wait for its word; the pipe's EOF (poll returns, recv raises) says at once that it died instead
+        try:
+            if not recv.poll(timeout_s):
+                self.close()
+                raise AstroclimbError(f"planner process did not start within {timeout_s:.0f} s")
+            kind, error = recv.recv()
+        except (EOFError, OSError):
+            self._proc.join(timeout=5.0)
+            code = self._proc.exitcode
+            self.close()
+            raise AstroclimbError(f"planner process died while starting (exit code {code})") from None
         if error:
             self.close()
             raise AstroclimbError(f"planner could not start: {error}")
-        self._receiver = threading.Thread(target=self._receive, name="astroclimb-planner-results", daemon=True)
+        self._receiver = threading.Thread(target=self._receive, args=(self._proc, recv),
+                                          name="astroclimb-planner-results", daemon=True)
         self._receiver.start()
 
-    def _receive(self) -> None:
+    def _receive(self, proc: mp.process.BaseProcess, conn) -> None:
+        reason = ""
         while True:
             try:
-                item = self._results.get(timeout=0.5)
-            except queue.Empty:
-                if self._proc is None or not self._proc.is_alive():
-                    break
-                continue
-            except (EOFError, OSError):
+                item = conn.recv()
+            except (EOFError, OSError):  # the process ended: everything it sent has been read
                 break
-            if item is None:
+            except Exception as exc:  # noqa: BLE001 - an outcome that does not unpickle
+                reason = f"planner results unreadable: {type(exc).__name__}: {exc}"
                 break
             self._out.put(item[1])
+        if not self._closing:
+            if not reason:
+                proc.join(timeout=5.0)  # its fds close as it exits; the exit code follows at once
+                reason = _died(proc.exitcode)
+            self._out.fail(reason)
         self._out.stop()
 
+    def poll(self, key: Hashable) -> PlanOutcome | None:
+        outcome = self._out.poll(key)
+        if outcome is None and self._out.pending(key) and self._gone():
+            # the receiver reads what it sent before it died, then fails what is still owed (a few ms
+            # at most, once: the walk is over anyway without a planner)
+            self._receiver.join(timeout=10.0)
+            outcome = self._out.poll(key)
+        return outcome
+
+    def _gone(self) -> bool:
+        """Whether the planning process has ended: its sentinel (a pipe the OS closes as it exits) is
+        readable. One select(2), no wait; the exit code may come a moment later."""
+        proc = self._proc
+        return proc is not None and self._receiver is not None and bool(mp_wait([proc.sentinel], timeout=0))
+
     def close(self) -> None:
+        self._closing = True
         if self._proc is not None:
-            self._requests.put(None)
-            self._proc.join(timeout=5.0)
+            if self._proc.exitcode is None:
+                self._requests.put(None)
+                self._proc.join(timeout=5.0)
             if self._proc.is_alive():
                 self._proc.terminate()
                 self._proc.join(timeout=2.0)
+            if self._proc.is_alive():
+                self._proc.kill()  # also ends a stopped process
+                self._proc.join(timeout=5.0)
             self._proc = None
+        # requests the process never read must not hold the interpreter's exit (the queue's feeder thread)
+        self._requests.cancel_join_thread()
         if self._receiver is not None:
-            self._results.put(None)
-            self._receiver.join(timeout=2.0)
+            self._receiver.join(timeout=5.0)  # the process is gone: its pipe reads EOF
             self._receiver = None
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
         self._out.stop()
