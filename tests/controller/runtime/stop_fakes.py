@@ -51,6 +51,18 @@ class BreaksAtStep(FakePlanner):
         return plan
 
 
+class StridePlanner(FakePlanner):
+    """FakePlanner whose swing ends a stride away (the swing limb's yaw 0.1 rad further), as a real
+    swing does; FakePlanner's swing comes back to where it started."""
+
+    def plan(self, start: StanceState, limb: str) -> StepPlan:
+        plan = super().plan(start, limb)
+        i = ("lf", "lh", "rh", "rf").index(limb)
+        k = len(plan.swing.joints_rad)
+        plan.swing.joints_rad[:, 3 * i] += np.linspace(0.0, 0.1, k)
+        return plan
+
+
 def fake_planner() -> FakePlanner:
     """FakePlanner at the tests' rate (picklable, for a planning process)."""
     return FakePlanner(DT)

@@ -26,7 +26,7 @@ from controller.runtime.gait import Phase
 from controller.runtime.safety import StopRequests
 
 from .fakes import FakeBackend
-from .stop_fakes import DT, RATE_HZ, BreaksAtStep, fake_backend_config, fake_planner_with_model, hang_guard  # noqa: F401
+from .stop_fakes import DT, RATE_HZ, BreaksAtStep, StridePlanner, fake_backend_config, fake_planner_with_model, hang_guard  # noqa: F401
 from .test_controller import assert_every_command_safe, assert_holding_everything, make, run
 
 
@@ -117,6 +117,34 @@ def test_the_e_stop_command_holds_the_measured_joints_not_a_jump(model):
     first_off = backend.commands[61]
     assert first_off.torque_on is False
     np.testing.assert_allclose(first_off.joint_pos_rad, measured[0], atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------- a release called off
+GRASP_AT_SWING_END = ("controller bug (controller.py, _set_target in GRASP): a release called off goes to GRASP, "
+                      "whose target is the swing's end posture, though the foot never left its start; through "
+                      "the HIL rig the held foot is dragged and pulled off (tests/hil/test_stops_through_rig.py)")
+
+
+@pytest.mark.xfail(strict=True, reason=GRASP_AT_SWING_END)
+def test_a_release_called_off_closes_the_gripper_where_the_foot_is(model):
+    """A controlled stop while the swing limb's gripper opens: the foot never left the rock, so its
+    gripper closes again where it is, and the limb does not move toward the swing's end (a stride away)
+    while it closes, or the hold is dragged along the rock."""
+    stop = StopRequests()
+    ctrl, backend, worker, _ = make(model, steps=2, planner=StridePlanner(DT), stop=stop)
+    record = []
+
+    def on_cycle(k, state, cmd):
+        record.append((ctrl.phase, cmd.joint_pos_rad[3:6].copy()))
+        if cmd.grippers[1] is GripperCommand.OPEN:  # lh told to open: call the release off
+            stop.request_stop("SIGINT")
+
+    run(ctrl, backend, worker, on_cycle=on_cycle)
+    assert ctrl.phase is Phase.HOLD and ctrl.machine.hold_reason == "controlled stop (SIGINT); lh grasped"
+    assert swings(ctrl) == []
+    released = [q for ph, q in record if ph is Phase.RELEASE][-1]  # the relaxed limb as the gripper opened
+    moved = max(np.abs(q - released).max() for ph, q in record if ph in (Phase.GRASP, Phase.HOLD))
+    assert moved < 1e-3, f"the held lh limb moved {moved:.4f} rad while its gripper closed again"
 
 
 # ---------------------------------------------------------------------------------- SIGTERM
