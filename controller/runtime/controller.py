@@ -118,6 +118,8 @@ class Controller:
         self._requested_step = 0
         self._base_move_after_recovery = False
         self._refit_generation = 0
+        self._aim = np.zeros(n)  # the target with the hold check's draw on it (preallocated)
+        self._grasp_in_place = False
         if model is not None:
             self.grip = HoldEstimator(g, params.limbs, limb_constants(model.limb_geometry)[0], params.period_s)
             self.recovery = Recovery(g, model, params.period_s, probe_m=params.grasp_probe_m,
@@ -201,14 +203,16 @@ class Controller:
         self._grippers_now = state.grippers
         self._effort = state.joint_effort_nm if state.valid else None
         self._set_target(new_phase)
-        if self.check.active:
-            self._target += self.check.offset_rad
+        aim = self._target
+        if self.check.active:  # the hold check's draw rides on the target, never into it
+            np.add(self._target, self.check.offset_rad, out=self._aim)
+            aim = self._aim
         if new_phase is Phase.ESTOP:
             self.smoother.reset(state.joint_pos_rad)
             self.guard.reset(state.joint_pos_rad)
             return Command(self.guard.last_rad.copy(), None, tuple(self._grippers_out), torque_on=False)
         try:
-            smoothed = self.smoother.update(self._target, self._target_vel, self._target_acc)
+            smoothed = self.smoother.update(aim, self._target_vel, self._target_acc)
         except SmoothingError as exc:
             self.machine.go(t, Phase.HOLD, f"smoothing failed: {exc}")
             self.smoother.reset(self.guard.last_rad)
@@ -298,11 +302,14 @@ class Controller:
         if new is Phase.GRASP:
             self._probe_for = 0
             self._probe_depth = 0
+            # a release called off (or re-closed after a failed open): the foot never left its hold, so
+            # the gripper closes where the limb is, not at the swing's end a stride away
+            self._grasp_in_place = old is Phase.RELEASE
         if new in (Phase.SWING, Phase.BASE_MOVE):
             self.tau_s = 0.0
         if new in TERMINAL or new is Phase.WAIT:
             # freeze where the smoothed command is: Ruckig brings the joints to rest, jerk-limited
-            self._target[:] = self.smoother.position_rad
+            self._commanded_into(self._target)
 
     def _probe(self, attempt: int) -> np.ndarray:
         """The swing limb's joints with its foot lowered for grasp retry ``attempt``.
@@ -409,7 +416,14 @@ class Controller:
             self._target[:] = self._frozen
             self._recover_step()
             return
-        if phase is Phase.GRASP and self.plan is not None:
+        if phase is Phase.GRASP and self.plan is not None and self._grasp_in_place:
+            self._target[:] = self.plan.swing.joints_rad[0]
+            i = self.machine.limb_index
+            if self._relaxed_set:
+                self._target[3 * i:3 * i + 3] = self._relaxed[3 * i:3 * i + 3]
+            if self._freeze:
+                self._hold_supports_frozen()
+        elif phase is Phase.GRASP and self.plan is not None:
             self._target[:] = self.plan.swing.joints_rad[-1]
             if self._freeze:
                 self._hold_supports_frozen()
@@ -503,7 +517,7 @@ class Controller:
             i = g.limbs.index(loss.limb)
             self._remembered[i] = feet[i]
         if not self._freeze:
-            self._frozen[:] = self.smoother.position_rad
+            self._commanded_into(self._frozen)
             self._freeze = True
         if phase is Phase.BASE_MOVE and self._base_move_stopped_s == 0.0:
             self._base_move_stopped_s = self.tau_s
@@ -557,7 +571,7 @@ class Controller:
             self._recovery_result = "ok"
             return
         if not self._freeze:
-            self._frozen[:] = self.smoother.position_rad
+            self._commanded_into(self._frozen)
             self._freeze = True
         li = self.machine.limb_index  # the step's limb may have landed since the freeze: it stays there
         self._frozen[3 * li:3 * li + 3] = self.smoother.position_rad[3 * li:3 * li + 3]
@@ -578,6 +592,12 @@ class Controller:
             self._recovery_result = "ok"
         elif outcome:
             self._recovery_result = outcome
+
+    def _commanded_into(self, out: np.ndarray) -> None:
+        """Where the smoothed command is, less any hold-check draw riding on it (that is let go)."""
+        out[:] = self.smoother.position_rad
+        if self.check.active:
+            out -= self.check.offset_rad
 
     def _hold_supports_frozen(self) -> None:
         """Every limb but the step's own holds its frozen joints (targets at rest)."""

@@ -87,19 +87,12 @@ def test_the_e_stop_input_turns_every_servos_torque_off_within_a_cycle_and_the_g
 
 # Both fail today, for reasons in controller/runtime/controller.py (found by these tests; strict, so
 # each turns into a failure to remove its mark once fixed):
-DRAW_ACCUMULATES = ("controller bug: a stop during the pre-release hold check (it draws the standing feet in) "
-                    "freezes the target in HOLD, and the check's draw offset is then added to that frozen "
-                    "target every cycle: the draw grows until rh, rf and lf are pulled off (0.91-1.39 N)")
-GRASP_AT_SWING_END = ("controller bug: a cancelled release goes to GRASP, whose target is the swing's end "
-                      "posture, though the foot never left its start: the held lh foot is dragged a stride "
-                      "and pulled off (0.91 N), then lf")
-
-
 @pytest.mark.parametrize("at, cause", [
-    pytest.param(20, "controlled stop (SIGINT)",  # unloading: nothing opened yet, hold at once
-                 marks=pytest.mark.xfail(strict=True, reason=DRAW_ACCUMULATES)),
-    pytest.param(75, "controlled stop (SIGINT); lh grasped",  # lh's gripper opening: closed again, then hold
-                 marks=pytest.mark.xfail(strict=True, reason=GRASP_AT_SWING_END)),
+    # unloading, the hold check drawing the standing feet: nothing opened yet, hold at once (the draw is
+    # let go, never frozen into the held target)
+    pytest.param(20, "controlled stop (SIGINT)"),
+    # lh's gripper opening: closed again where the foot is (it never left), then hold
+    pytest.param(75, "controlled stop (SIGINT); lh grasped"),
 ])
 def test_sigint_holds_the_stance_with_torque_on_and_every_gripper_closed_on_the_rock(dxl_cfg, rigs, at, cause):
     watch = Watch(rigs, signal.SIGINT, at)

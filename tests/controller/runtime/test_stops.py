@@ -120,12 +120,6 @@ def test_the_e_stop_command_holds_the_measured_joints_not_a_jump(model):
 
 
 # ---------------------------------------------------------------------------------- a release called off
-GRASP_AT_SWING_END = ("controller bug (controller.py, _set_target in GRASP): a release called off goes to GRASP, "
-                      "whose target is the swing's end posture, though the foot never left its start; through "
-                      "the HIL rig the held foot is dragged and pulled off (tests/hil/test_stops_through_rig.py)")
-
-
-@pytest.mark.xfail(strict=True, reason=GRASP_AT_SWING_END)
 def test_a_release_called_off_closes_the_gripper_where_the_foot_is(model):
     """A controlled stop while the swing limb's gripper opens: the foot never left the rock, so its
     gripper closes again where it is, and the limb does not move toward the swing's end (a stride away)
