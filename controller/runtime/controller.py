@@ -120,6 +120,11 @@ class Controller:
         self._refit_generation = 0
         self._aim = np.zeros(n)  # the target with the hold check's draw on it (preallocated)
         self._grasp_in_place = False
+        self._descent_for = -1
+        self._descent_m = 0.0
+        self._descent_start = np.zeros(3)
+        self._descent_dir = np.zeros(3)
+        self._descent_joints = np.zeros(3)
         if model is not None:
             self.grip = HoldEstimator(g, params.limbs, limb_constants(model.limb_geometry)[0], params.period_s)
             self.recovery = Recovery(g, model, params.period_s, probe_m=params.grasp_probe_m,
@@ -325,18 +330,40 @@ class Controller:
             i = self.machine.limb_index
             limb = self.p.limbs[i]
             sl = slice(3 * i, 3 * i + 3)
-            # a foot lost while this one swung: the robot turns about the two feet left, so the landing
-            # foot reaches down until it holds (pressing on the rock turns the robot back toward it)
-            if self._measured is not None and (self.machine.recovery_pending or not self._foot_loaded(i)):
+            if self._measured is not None and not self._foot_loaded(i):
                 self._probe_depth += 1
             joints = self.plan.swing.joints_rad[-1]
             R = quat_to_rot(self.plan.swing.base_quat_xyzw[-1])
-            step = self.p.grasp_probe_m * (3.0 if self.machine.recovery_pending else 1.0)
-            down_world = np.array([0.0, 0.0, -self._probe_depth * step])
+            down_world = np.array([0.0, 0.0, -self._probe_depth * self.p.grasp_probe_m])
             foot = self.model.limb_fk(limb, joints[sl]) + R.T @ down_world
             self._probe_joints = self.model.limb_ik(limb, foot, margin_rad=self.p.limit_margin_rad, nearest=True)
             self._probe_for = attempt
         return self._probe_joints
+
+    DESCENT_M_S = 0.01  # a landing foot chasing the rock while the robot turns about two feet
+    DESCENT_MAX_M = 0.03
+
+    def _descend(self, i: int) -> np.ndarray:
+        """GRASP while a lost foot waits: the landing foot keeps going down (world down, at DESCENT_M_S)
+        until it carries ``probe_contact_n`` (from the hold estimate, every cycle) or a grasp holds.
+
+        With one support lost in a swing the robot stands on two feet and turns about them, so the rock
+        under the landing foot moves away; stepwise probes between closes fall behind it, and pressing on
+        the rock only spins the robot faster."""
+        limb = self.p.limbs[i]
+        if self._descent_for != self.machine.step:
+            self._descent_for = self.machine.step
+            self._descent_m = 0.0
+            R = quat_to_rot(self.plan.swing.base_quat_xyzw[-1])
+            self._descent_start = self.model.limb_fk(limb, self.plan.swing.joints_rad[-1][3 * i:3 * i + 3])
+            self._descent_dir = R.T @ np.array([0.0, 0.0, -1.0])
+        f = self.grip.force_n[i]
+        loaded = float(f @ f) > self.p.probe_contact_n ** 2
+        if not loaded and self._descent_m < self.DESCENT_MAX_M:
+            self._descent_m += self.DESCENT_M_S * self.p.period_s
+            foot = self._descent_start + self._descent_m * self._descent_dir
+            self._descent_joints = self.model.limb_ik(limb, foot, margin_rad=self.p.limit_margin_rad, nearest=True)
+        return self._descent_joints
 
     def _foot_loaded(self, i: int) -> bool:
         """Whether limb ``i``'s servos push its foot against something (|F| > probe_contact_n)."""
@@ -428,7 +455,10 @@ class Controller:
             if self._freeze:
                 self._hold_supports_frozen()
             attempt = self.machine.grasp_attempt
-            if attempt and self.model is not None and self.p.grasp_probe_m > 0.0:
+            if self.machine.recovery_pending and self.grip is not None:
+                li = self.machine.limb_index
+                self._target[3 * li:3 * li + 3] = self._descend(li)
+            elif attempt and self.model is not None and self.p.grasp_probe_m > 0.0:
                 self._target[3 * self.machine.limb_index:3 * self.machine.limb_index + 3] = self._probe(attempt)
         elif phase is Phase.RELEASE and self.plan is not None:
             self._target[:] = self.plan.swing.joints_rad[0]
@@ -573,8 +603,10 @@ class Controller:
         if not self._freeze:
             self._commanded_into(self._frozen)
             self._freeze = True
-        li = self.machine.limb_index  # the step's limb may have landed since the freeze: it stays there
-        self._frozen[3 * li:3 * li + 3] = self.smoother.position_rad[3 * li:3 * li + 3]
+        # the step's limb may have landed since the freeze: it stays where its foot is held (measured), so a
+        # probe that was still pressing down lets go of its push instead of pulling back up against the hold
+        li = self.machine.limb_index
+        self._frozen[3 * li:3 * li + 3] = q[3 * li:3 * li + 3]
         self.recovery.start(t, lost, q, self.model.feet_in_base(q), held, self._anchors, self._remembered,
                             g.normals_base)
 
