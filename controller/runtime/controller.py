@@ -120,6 +120,7 @@ class Controller:
         self._refit_generation = 0
         self._aim = np.zeros(n)  # the target with the hold check's draw on it (preallocated)
         self._grasp_in_place = False
+        self._swing_checked = False  # SWING: a quiet support has been checked once in this swing
         self._descent_for = -1
         self._descent_m = 0.0
         self._descent_start = np.zeros(3)
@@ -304,6 +305,8 @@ class Controller:
             i = self.machine.limb_index
             sl = slice(3 * i, 3 * i + 3)
             self._swing_offset[sl] = self._relaxed[sl] - self.plan.swing.joints_rad[0, sl]
+        if new is Phase.SWING:
+            self._swing_checked = False
         if new is Phase.GRASP:
             self._probe_for = 0
             self._probe_depth = 0
@@ -491,7 +494,14 @@ class Controller:
                 self._check_done(t, phase)
         elif phase not in TERMINAL and phase is not Phase.RECOVER:
             li = self.machine.limb_index
-            if g.suspect and phase is Phase.GRASP and state.grippers[li] is GripperState.HOLDING:
+            if g.suspect and phase is Phase.SWING and not self._swing_checked:
+                # a support went quiet mid-swing: check the supports at once, while the swing goes on
+                # (pausing it there would leave the robot on two feet if the hold is gone: a hinge it
+                # turns about). Every support is drawn (a balanced pattern: each hold resists fully)
+                self._swing_checked = True
+                feet = [i for i in range(len(g.limbs)) if g.supporting[i] and g.status[i] is not HoldStatus.LOST]
+                self._start_check(state, feet, "suspect", centre=feet)
+            elif g.suspect and phase is Phase.GRASP and state.grippers[li] is GripperState.HOLDING:
                 # a support went quiet mid-swing: pausing the swing there would leave the robot on two
                 # feet, a hinge it turns about; the swing lands first, then every hold is drawn at once
                 # (the pattern stays balanced, each hold resists fully) before the base moves
@@ -519,7 +529,7 @@ class Controller:
         if centre is None:
             centre = [i for i in range(len(g.limbs)) if g.supporting[i] and g.status[i] is not HoldStatus.LOST]
         self.check.start(state.t_s, limbs, self.model.feet_in_base(q), jac, g.force_n, centre,
-                         settle_s=self.p.grip.settle_s if kind == "suspect" else 0.0)
+                         settle_s=self.p.grip.settle_s if kind == "suspect" and self.machine.phase is Phase.GRASP else 0.0)
         g.checking = True
         self._check_kind = kind
 
