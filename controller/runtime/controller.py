@@ -345,6 +345,7 @@ class Controller:
 
     DESCENT_M_S = 0.01  # a landing foot chasing the rock while the robot turns about two feet
     DESCENT_MAX_M = 0.03
+    DESCENT_CONTACT_N = 0.05
 
     def _descend(self, i: int) -> np.ndarray:
         """GRASP while a lost foot waits: the landing foot keeps going down (world down, at DESCENT_M_S)
@@ -361,8 +362,13 @@ class Controller:
             self._descent_start = self.model.limb_fk(limb, self.plan.swing.joints_rad[-1][3 * i:3 * i + 3])
             self._descent_dir = R.T @ np.array([0.0, 0.0, -1.0])
         f = self.grip.force_n[i]
-        loaded = float(f @ f) > self.p.probe_contact_n ** 2
-        if not loaded and self._descent_m < self.DESCENT_MAX_M:
+        loaded = float(f @ f) > self.DESCENT_CONTACT_N ** 2
+        if loaded and self._measured is not None:
+            # touching: stop pushing (on two feet a push turns the whole robot), stay where the foot is
+            self._descent_joints = self._measured[3 * i:3 * i + 3].copy()
+            self._descent_m = max(float((self.model.limb_fk(limb, self._descent_joints) - self._descent_start)
+                                        @ self._descent_dir), 0.0)
+        elif not loaded and self._descent_m < self.DESCENT_MAX_M:
             self._descent_m += self.DESCENT_M_S * self.p.period_s
             foot = self._descent_start + self._descent_m * self._descent_dir
             self._descent_joints = self.model.limb_ik(limb, foot, margin_rad=self.p.limit_margin_rad, nearest=True)
