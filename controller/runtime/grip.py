@@ -43,6 +43,10 @@ class HoldStatus(enum.Enum):
     LOST = "lost"
 
 
+HOLD_STATUS_BY_CODE: tuple[HoldStatus, ...] = tuple(HoldStatus)
+_CODE = {h: float(i) for i, h in enumerate(HOLD_STATUS_BY_CODE)}
+
+
 @dataclass(frozen=True)
 class GripParams:
     """The ``[grip]`` section, as the runtime uses it (SI units)."""
@@ -106,6 +110,7 @@ class HoldEstimator:
         self._primed = np.zeros(n, dtype=np.bool_)
         self.supporting = [False] * n
         self.status = [HoldStatus.FREE] * n
+        self.status_code = np.zeros(n)  # the same as numbers (HOLD_STATUS_BY_CODE), for telemetry rows
         self.evidence = ["not supporting"] * n
         self._low_since: list[float | None] = [None] * n
         self.checking = False  # a HoldCheck is running: statuses wait for its verdict
@@ -124,8 +129,7 @@ class HoldEstimator:
         """Foot ``i`` starts (or stops) being one the robot stands on."""
         self.supporting[i] = on
         self._low_since[i] = None
-        self.status[i] = HoldStatus.HOLDING if on else HoldStatus.FREE
-        self.evidence[i] = why
+        self._set_status(i, HoldStatus.HOLDING if on else HoldStatus.FREE, why)
 
     def set_normal(self, i: int, normal_base: np.ndarray) -> None:
         """The outward surface normal under foot ``i``, in the base frame (unit)."""
@@ -177,9 +181,9 @@ class HoldEstimator:
                 if since is None:
                     self._low_since[i] = t_s
                 elif t_s - since >= p.suspect_s - 1e-9 and self.status[i] is HoldStatus.HOLDING:
-                    self.status[i] = HoldStatus.SUSPECT
-                    self.evidence[i] = (f"gripper says holding but the foot carries {load:.4f} N "
-                                        f"(< {p.no_load_n:g} N) for {t_s - since:.3f} s while the robot moves")
+                    self._set_status(i, HoldStatus.SUSPECT,
+                                     f"gripper says holding but the foot carries {load:.4f} N "
+                                     f"(< {p.no_load_n:g} N) for {t_s - since:.3f} s while the robot moves")
             elif load >= p.no_load_n:
                 self._low_since[i] = None
         self.max_pull_n, self.max_pull_limb = worst, worst_i
@@ -190,8 +194,7 @@ class HoldEstimator:
         """Foot ``i`` holds no more: recorded once, for the controller to act on."""
         if self.status[i] is HoldStatus.LOST:
             return
-        self.status[i] = HoldStatus.LOST
-        self.evidence[i] = cause
+        self._set_status(i, HoldStatus.LOST, cause)
         loss = GripLoss(t_s, self.limbs[i], phase, cause)
         self.losses.append(loss)
         self.new_losses.append(loss)
@@ -199,9 +202,13 @@ class HoldEstimator:
     def confirm(self, i: int, why: str) -> None:
         """The active check found foot ``i`` holding."""
         if self.status[i] is not HoldStatus.LOST and self.supporting[i]:
-            self.status[i] = HoldStatus.HOLDING
-            self.evidence[i] = why
+            self._set_status(i, HoldStatus.HOLDING, why)
             self._low_since[i] = None
+
+    def _set_status(self, i: int, status: HoldStatus, evidence: str) -> None:
+        self.status[i] = status
+        self.status_code[i] = _CODE[status]
+        self.evidence[i] = evidence
 
     def _grade(self, t_s: float, pull: float, limb: int) -> None:
         if not self.p.guard:

@@ -12,6 +12,7 @@ import numpy as np
 
 from controller.backend import GripperState
 from controller.runtime.gait import Phase
+from controller.runtime.grip import HOLD_STATUS_BY_CODE  # noqa: F401 (the codes of HOLD_STATUS)
 
 N_JOINTS = 12
 N_LIMBS = 4
@@ -39,7 +40,9 @@ ATTACHED = slice(71, 75)
 GIA_MARGIN = 75
 MAX_FORCE = 76
 MOMENTUM_RATE = 77
-WIDTH = 78
+HOLD_PULL = slice(78, 82)  # the controller's estimated pull on each foot's gripper (N; NaN: no estimate)
+HOLD_STATUS = slice(82, 86)  # what the controller believes of each foot (HOLD_STATUS_BY_CODE)
+WIDTH = 86
 
 GRIPPER_CODES: dict[GripperState, int] = {g: i for i, g in enumerate(GripperState)}
 GRIPPER_BY_CODE: tuple[GripperState, ...] = tuple(GripperState)

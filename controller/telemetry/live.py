@@ -135,6 +135,7 @@ class Telemetry:
         # what the hook has seen, to queue only changes
         self._n_transitions = 0
         self._n_monitor = 0
+        self._n_grip: dict[str, int] = {}
         self._n_plan_errors = 0
         self._plan: Any = None
         self._faults: tuple = ()
@@ -272,6 +273,13 @@ class Telemetry:
                     row[L.MON_LEVEL] = mon.level
                     row[L.TIME_SCALE] = c.time_scale
                     row[L.TAU_S] = c.tau_s
+                    grip = getattr(c, "grip", None)
+                    if grip is not None:
+                        row[L.HOLD_PULL] = grip.pull_n
+                        row[L.HOLD_STATUS] = grip.status_code
+                    else:
+                        row[L.HOLD_PULL] = np.nan
+                        row[L.HOLD_STATUS] = np.nan
                 rec = self.loop.recorder if self.loop is not None else None
                 if rec is not None:
                     row[L.LATENESS_PREV_S] = rec.last_lateness_s()
@@ -310,6 +318,15 @@ class Telemetry:
             for x in ev[self._n_monitor:]:
                 self.events.put(Event(k, x.t_s, "monitor", x))
             self._n_monitor = len(ev)
+        grip = getattr(c, "grip", None)
+        if grip is not None:
+            for kind, seq in (("grip", grip.events), ("grip_loss", grip.losses),
+                              ("recovery", c.recovery.records)):
+                n = self._n_grip.get(kind, 0)
+                if len(seq) != n:
+                    for x in seq[n:]:
+                        self.events.put(Event(k, getattr(x, "t_s", t), kind, x))
+                    self._n_grip[kind] = len(seq)
         if c.plan is not self._plan:
             self._plan = c.plan
             if c.plan is not None:

@@ -14,6 +14,7 @@ import numpy as np
 
 from controller.backend import GripperState
 from controller.runtime.gait import Phase, Transition
+from controller.runtime.grip import HoldStatus
 from controller.telemetry import layout as L
 from controller.telemetry.ring import Event
 from controller.telemetry.scene import RobotPoser, plane_quad, terrain_mesh
@@ -118,6 +119,14 @@ class RerunLogger:
         send("imu/ang_acc_rad_s2", idx, scal(scalars=np.column_stack([rows[:, L.MON_ANG], np.tile(th.ang_rad_s2, (n, 1))])))
         send("monitor/level", idx, scal(scalars=rows[:, L.MON_LEVEL]))
         send("gait/phase", idx, scal(scalars=rows[:, L.PHASE]))
+        pull, status = rows[:, L.HOLD_PULL], rows[:, L.HOLD_STATUS]
+        est = np.isfinite(status).all(axis=1)
+        if est.any():  # the controller's own view of each foot: on the robot as in sim and hil
+            gidx = [rr.TimeColumn("sim_time", duration=t[est]), rr.TimeColumn("tick", sequence=ticks[est])]
+            limit = np.full(int(est.sum()), th.holding_limit_n)
+            for i, limb in enumerate(self.limbs):
+                send(f"grip/pull_n/{limb}", gidx, scal(scalars=np.column_stack([pull[est, i], limit])))
+                send(f"grip/status/{limb}", gidx, scal(scalars=status[est, i]))
         prev_t = np.concatenate([[self._prev_t], t[:-1]])  # timing in row k is cycle k-1's
         has_prev = np.isfinite(prev_t) & (ticks > 0)
         if has_prev.any():
@@ -230,6 +239,13 @@ class RerunLogger:
             send("world/grippers", [rr.TimeColumn("sim_time", duration=tt[fsel]), rr.TimeColumn("tick", sequence=tk[fsel])],
                  rr.Points3D.columns(positions=feet[fsel].reshape(-1, 3), colors=colors,
                                      radii=np.full(4 * m, 0.012)).partition([4] * m))
+        lost_code = float(L.HOLD_STATUS_BY_CODE.index(HoldStatus.LOST))
+        lost = (r[:, L.HOLD_STATUS] == lost_code) & (tv | (self.model is not None))[:, None]
+        if lost.any():  # a marker on every foot the controller believes lost, while it does
+            rows_i, limbs_i = np.nonzero(lost)
+            send("world/grip_lost", [rr.TimeColumn("sim_time", duration=tt[rows_i]), rr.TimeColumn("tick", sequence=tk[rows_i])],
+                 rr.Points3D.columns(positions=feet[rows_i, limbs_i], colors=np.tile([255, 0, 160], (len(rows_i), 1)),
+                                     radii=np.full(len(rows_i), 0.02)))
         if tv.any():
             m = int(tv.sum())
             vec = np.nan_to_num(r[tv][:, L.FOOT_FORCE]).reshape(-1, 3) * FORCE_ARROW_M_PER_N
@@ -316,6 +332,16 @@ def _describe(e: Event) -> tuple[str, str, str]:
         level = {"NORMAL": "INFO", "WARN": "WARN"}.get(name, "ERROR" if name == "STOP" else "WARN")
         return ("log/monitor", f"monitor {name}: |a| {getattr(p, 'lin_acc_m_s2', float('nan')):.4g} m/s^2, "
                 f"|alpha| {getattr(p, 'ang_acc_rad_s2', float('nan')):.4g} rad/s^2", level)
+    if e.kind == "grip":
+        name = getattr(getattr(p, "level", None), "name", "?")
+        level = {"NORMAL": "INFO", "WARN": "WARN"}.get(name, "ERROR" if name == "STOP" else "WARN")
+        return "log/grip", f"hold-force guard {name}: {p.limb} pulled {p.pull_n:.3f} N", level
+    if e.kind == "grip_loss":
+        return "log/grip", f"GRIP LOST: {p.limb} in {p.phase}: {p.cause}", "ERROR"
+    if e.kind == "recovery":
+        if p.ok:
+            return "log/grip", f"recovered: {p.limb} holds again ({p.attempts} close(s))", "INFO"
+        return "log/grip", f"recovery of {p.limb} failed: {p.reason}", "ERROR"
     if e.kind == "fault":
         return "log/faults", f"device fault: {p}", "ERROR"
     if e.kind == "plan_error":

@@ -1,0 +1,59 @@
+"""What an operator sees of the grips in a Rerun recording: each foot's estimated pull against the
+holding limit, what the controller believes of each foot, a marker on a foot it believes lost, and the
+grip log (guard, losses, recoveries)."""
+
+from __future__ import annotations
+
+import argparse
+from collections import defaultdict
+
+import pytest
+from rerun.chunk import RrdReader
+
+from controller.cli.fault_args import add_fault_args
+from controller.cli.sim_cmd import add_sim_args, simulate
+from controller.config import load_config
+from controller.runtime.grip import HOLD_STATUS_BY_CODE, HoldStatus
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("grip") / "walk.rrd"
+    p = argparse.ArgumentParser()
+    add_sim_args(p)
+    add_fault_args(p, world_only=True)
+    # the rock under rf crumbles while lh swings; a second and a half of the walk is enough
+    args = p.parse_args(["--quiet", "--fault", "detach:rf@0.6", "--rerun", "save", "--rerun-path", str(path)])
+    summary = simulate(load_config(), args, max_s=1.5)
+    chunks = defaultdict(list)
+    for c in RrdReader(path).stream().to_chunks():
+        if not c.is_static:
+            chunks[c.entity_path].append(c)
+    return summary, chunks
+
+
+def values(chunks, name: str) -> list:
+    out = []
+    for c in chunks:
+        b = c.to_record_batch()
+        if name in b.schema.names:
+            out.extend(b.column(name).to_pylist())
+    return out
+
+
+def test_every_foot_has_its_estimated_pull_against_the_holding_limit(recording):
+    summary, chunks = recording
+    for limb in ("lf", "lh", "rh", "rf"):
+        series = values(chunks[f"/grip/pull_n/{limb}"], "Scalars:scalars")
+        assert len(series) > 100
+        assert {s[1] for s in series} == {0.9}  # the robot's holding force, [grip] holding_force_n
+
+
+def test_the_foot_the_controller_lost_is_marked_and_logged(recording):
+    summary, chunks = recording
+    assert [x["limb"] for x in summary["grip_losses"]][:1] == ["rf"]
+    lost = float(HOLD_STATUS_BY_CODE.index(HoldStatus.LOST))
+    assert lost in {s[0] for s in values(chunks["/grip/status/rf"], "Scalars:scalars")}
+    assert len(values(chunks["/world/grip_lost"], "Points3D:positions")) > 0
+    texts = [t[0] for t in values(chunks["/log/grip"], "TextLog:text")]
+    assert any(t.startswith("GRIP LOST: rf") for t in texts)
