@@ -343,8 +343,8 @@ class Controller:
             self._probe_for = attempt
         return self._probe_joints
 
-    DESCENT_M_S = 0.01  # a landing foot chasing the rock while the robot turns about two feet
-    DESCENT_MAX_M = 0.03
+    DESCENT_M_S = 0.02  # a landing foot chasing the rock while the robot turns about two feet
+    DESCENT_MAX_M = 0.08
     DESCENT_CONTACT_N = 0.05
 
     def _descend(self, i: int) -> np.ndarray:
@@ -361,8 +361,8 @@ class Controller:
             R = quat_to_rot(self.plan.swing.base_quat_xyzw[-1])
             self._descent_start = self.model.limb_fk(limb, self.plan.swing.joints_rad[-1][3 * i:3 * i + 3])
             self._descent_dir = R.T @ np.array([0.0, 0.0, -1.0])
-        f = self.grip.force_n[i]
-        loaded = float(f @ f) > self.DESCENT_CONTACT_N ** 2
+        # touching = pressing down on the rock; a free limb's own inertia reads tens of mN any way
+        loaded = float(self.grip.force_n[i] @ self._descent_dir) > self.DESCENT_CONTACT_N
         if loaded and self._measured is not None:
             # touching: stop pushing (on two feet a push turns the whole robot), stay where the foot is
             self._descent_joints = self._measured[3 * i:3 * i + 3].copy()

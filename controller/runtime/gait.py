@@ -102,7 +102,7 @@ class GaitStateMachine:
         self._stopping = ""  # controlled stop pending until the feet are safe
         self.confirm_holds = False  # RELEASE waits for holds_confirmed before unloading
         self.resume_after_recovery = True
-        self.extra_recovery_retries = 4
+        self.extra_recovery_retries = 12
         self._confirmed = True
         self._recover_pending = ""  # a loss found in SWING/GRASP: RECOVER once the swing limb holds
         self._resume: Phase = Phase.WAIT  # where the gait goes back to after a recovery
