@@ -185,7 +185,7 @@ def grip_summary(c: Controller) -> dict:
     g = c.grip
     if g is None:
         return {"grip_events": [], "grip_losses": [], "recoveries": [], "holds_at_end": None,
-                "max_estimated_pull_n": None}
+                "max_estimated_pull_n": None, "grip_noise_floor": None}
     return {
         "grip_events": [{"t_s": e.t_s, "level": e.level.name.lower(), "limb": e.limb, "pull_n": e.pull_n}
                         for e in g.events],
@@ -195,4 +195,5 @@ def grip_summary(c: Controller) -> dict:
                        for r in c.recovery.records],
         "holds_at_end": {limb: s.value for limb, s in zip(g.limbs, g.status)},
         "max_estimated_pull_n": c.max_estimated_pull_n,
+        "grip_noise_floor": g.noise_floor_n(),
     }

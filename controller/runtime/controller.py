@@ -21,6 +21,8 @@ from controller.robot.model import RobotModel
 from controller.runtime.gait import GaitInputs, GaitStateMachine, GaitTimeouts, Phase, TERMINAL
 from controller.runtime.grip import GripParams, HoldCheck, HoldEstimator, HoldStatus
 from controller.runtime.recovery import Recovery
+
+STANDING = (Phase.INIT, Phase.WAIT, Phase.HOLD, Phase.DONE)  # nothing moves: what a foot reads is the noise
 from controller.runtime.monitor import MonitorLimits, Reaction, ReactionMonitor
 from controller.runtime.planner_worker import PlannerWorker, ProcessPlannerWorker, RefitBaseMove
 from controller.runtime.safety import CommandGuard, ReadWatchdog, SafetyLimits, StopRequests
@@ -495,6 +497,8 @@ class Controller:
         g.update(t, state.joint_pos_rad, state.joint_effort_nm, state.grippers, moving, phase.value)
         if g.max_pull_n > self.max_estimated_pull_n:
             self.max_estimated_pull_n = g.max_pull_n
+        if phase in STANDING and not self.check.active:
+            g.record_standing()
         if self.check.active:
             if self.check.update(t, g.force_n):
                 self._check_done(t, phase)

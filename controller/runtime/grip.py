@@ -119,6 +119,8 @@ class HoldEstimator:
         self.max_pull_limb = -1
         self._level_since_s = -math.inf
         self.events: list[GripEvent] = []
+        self._noise = np.full((self.NOISE_SAMPLES, n), np.nan)
+        self._n_noise = 0
         self.losses: list[GripLoss] = []  # every loss so far
         self.new_losses: list[GripLoss] = []  # losses found this cycle (the controller acts on them)
         f = params.holding_force_n
@@ -189,6 +191,29 @@ class HoldEstimator:
         self.max_pull_n, self.max_pull_limb = worst, worst_i
         self._grade(t_s, worst, worst_i)
         return self.level
+
+    NOISE_SAMPLES = 4096
+
+    def record_standing(self) -> None:
+        """Keep what each supporting foot reads while nothing moves (the estimate's noise floor);
+        a fixed buffer, newest samples over the oldest."""
+        k = self._n_noise % self.NOISE_SAMPLES
+        for i in range(len(self.limbs)):
+            if self.supporting[i] and self.status[i] is not HoldStatus.LOST:
+                f = self.force_n[i]
+                self._noise[k, i] = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+            else:
+                self._noise[k, i] = math.nan
+        self._n_noise += 1
+
+    def noise_floor_n(self) -> dict[str, float] | None:
+        """|f| of the supporting feet while the robot stood still: median, p99, max (None: never stood)."""
+        v = self._noise[:min(self._n_noise, self.NOISE_SAMPLES)].ravel()
+        v = v[np.isfinite(v)]
+        if v.size == 0:
+            return None
+        return {"p50_n": float(np.median(v)), "p99_n": float(np.percentile(v, 99)), "max_n": float(v.max()),
+                "samples": int(v.size)}
 
     def declare_lost(self, i: int, t_s: float, phase: str, cause: str) -> None:
         """Foot ``i`` holds no more: recorded once, for the controller to act on."""

@@ -73,3 +73,14 @@ def test_a_gripper_lost_mid_swing_is_found_the_next_cycle():
     assert first["detected_after_s"] <= 0.02
     assert s["recoveries"] and s["recoveries"][0]["limb"] == "rf"
     assert not s["adrift"]
+
+
+def test_a_standing_robot_reads_its_holds_noise_floor():
+    """Nothing moves (no steps): each holding foot's estimated force is what the estimate reads at rest.
+    At 1e-6 g a foot at rest carries nothing but the stance's internal forces, micro-newtons here."""
+    s = simulate(load_config(), sim_args(cycles=0))
+    floor = s["grip_noise_floor"]
+    assert floor["samples"] >= 4 * 200  # four feet, the half second the run holds its final phase
+    assert floor["max_n"] < 1e-3
+    assert s["grip_losses"] == [] and s["holds_at_end"] == {"lf": "holding", "lh": "holding", "rh": "holding",
+                                                            "rf": "holding"}
