@@ -114,6 +114,10 @@ class Controller:
         self._frozen = np.zeros(n)
         self._pause_since: float | None = None
         self._base_move_stopped_s = 0.0  # where along the base move a loss stopped it
+        self._stop_along: Trajectory | None = None  # RECOVER: the base move being brought to rest first
+        self._stop_rate0 = 1.0
+        self._stop_t0 = 0.0
+        self._last_state: RobotState | None = None
         self._anchors = np.array(initial.feet_world_m, dtype=float)  # each foot's foothold, world
         self._remembered = np.zeros((len(params.limbs), 3))  # each foot in the base frame when last held
         self.max_estimated_pull_n = 0.0
@@ -209,6 +213,7 @@ class Controller:
                     self._grippers_out[i] = GripperCommand.CLOSE
         self._measured = state.joint_pos_rad if state.valid else None
         self._grippers_now = state.grippers
+        self._last_state = state
         self._effort = state.joint_effort_nm if state.valid else None
         self._set_target(new_phase)
         aim = self._target
@@ -450,6 +455,9 @@ class Controller:
         self._target_acc[:] = 0.0
         if phase is Phase.INIT:
             return
+        if phase is Phase.RECOVER and self._stop_along is not None:
+            self._brake_along_base_move()
+            return
         if phase is Phase.RECOVER:
             self._target[:] = self._frozen
             self._recover_step()
@@ -569,8 +577,12 @@ class Controller:
         if not self._freeze:
             self._commanded_into(self._frozen)
             self._freeze = True
-        if phase is Phase.BASE_MOVE and self._base_move_stopped_s == 0.0:
-            self._base_move_stopped_s = self.tau_s
+        if phase is Phase.BASE_MOVE and self.plan is not None and self._stop_along is None:
+            # stop along the base move's own path, its clock slowing to rest: every limb stays on one rigid
+            # motion of the base over the held feet (joints braking each on its own would strain the holds)
+            self._stop_along = self.plan.base_move
+            self._stop_rate0 = max(self.time_scale, 1e-3)
+            self._stop_t0 = state.t_s
         if self.check.active:
             self.check.cancel()
             g.checking = False
@@ -605,7 +617,8 @@ class Controller:
             # a base move fitted before the loss is stale: fit again once every foot holds
             self._refit, self._refit_asked = None, False
             self._refit_generation += 1
-            self._start_recovery(state)
+            if self._stop_along is None:
+                self._start_recovery(state)
 
     def _start_recovery(self, state: RobotState) -> None:
         g = self.grip
@@ -636,7 +649,7 @@ class Controller:
             return
         state_q = self._measured if self._measured is not None else self.smoother.position_rad
         outcome, i = self.recovery.update(self.t_s, self._grippers_now, state_q, self._target, self._target_vel,
-                                          self._target_acc, self._grippers_out)
+                                          self._target_acc, self._grippers_out, self.grip.force_n)
         if outcome == "held":
             self.grip.support(i, True, self.t_s, "grasped again")
             self._frozen[3 * i:3 * i + 3] = self._target[3 * i:3 * i + 3]  # it stays where it grasped
@@ -644,6 +657,27 @@ class Controller:
             self._recovery_result = "ok"
         elif outcome:
             self._recovery_result = outcome
+
+    STOP_S = 0.3  # a base move stopped by a lost grip comes to rest along its path in this time
+
+    def _brake_along_base_move(self) -> None:
+        """RECOVER after a loss in a base move: its clock slows linearly to rest (STOP_S), then the limbs
+        hold there and the recovery starts; where it stopped is where the base move is fitted again."""
+        traj = self._stop_along
+        rate = self._stop_rate0 * max(1.0 - (self.t_s - self._stop_t0) / self.STOP_S, 0.0)
+        self.tau_s = min(self.tau_s + rate * self.p.period_s, traj.duration_s)
+        traj.sample_into(self.tau_s, self._target, self._target_vel, self._target_acc)
+        self._target_vel *= rate
+        self._target_acc[:] = 0.0
+        if rate > 0.0 and self.tau_s < traj.duration_s:
+            return
+        self._stop_along = None
+        self._base_move_stopped_s = self.tau_s
+        self._frozen[:] = self._target
+        self._freeze = True
+        self._target_vel[:] = 0.0
+        if self._last_state is not None:
+            self._start_recovery(self._last_state)
 
     def _commanded_into(self, out: np.ndarray) -> None:
         """Where the smoothed command is, less any hold-check draw riding on it (that is let go)."""

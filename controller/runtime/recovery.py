@@ -80,6 +80,7 @@ class Recovery:
         self._targets: dict[int, np.ndarray] = {}
         self._normals: dict[int, np.ndarray] = {}
         self._path: Trajectory | None = None
+        self._hold_at: np.ndarray | None = None  # where the foot met the rock before its path ended
         self._joint = np.zeros(12)
         self._vel = np.zeros(12)
 
@@ -150,10 +151,16 @@ class Recovery:
                                 base_quat_xyzw=quat, joint_acc_rad_s2=acc)
         return ""
 
+    CONTACT_N = 0.05  # a foot pressing on the rock this hard along -normal has reached it
+
     def update(self, t_s: float, grippers: tuple[GripperState, ...], joints_rad: np.ndarray,
                target: np.ndarray, target_vel: np.ndarray, target_acc: np.ndarray,
-               commands: list[GripperCommand]) -> tuple[str, int]:
+               commands: list[GripperCommand], force_n: np.ndarray | None = None) -> tuple[str, int]:
         """One cycle: writes the current limb's targets and gripper command.
+
+        ``force_n`` (4, 3), the hold estimate's foot forces: a foot that presses on the rock before its
+        path ends stops there (where it is measured) and closes, instead of pushing the robot off the
+        feet that hold it.
 
         Returns (outcome, limb): outcome "" while a foot is on its way, "held" when ``limb`` holds again
         (the next one starts), "done" when no lost foot is left, or the reason the recovery failed.
@@ -170,6 +177,7 @@ class Recovery:
                 if why:
                     return self._fail(t_s, why)
                 self._stage, self._since = _Stage.MOVE, t_s
+                self._hold_at = None
             elif state is GripperState.FAULT:
                 return self._fail(t_s, f"gripper {limb} reports a fault")
             elif t_s - self._since > self.open_timeout_s:
@@ -184,14 +192,17 @@ class Recovery:
             target[sl] = self._joint[sl]
             target_vel[sl] = 0.0 if tau >= path.duration_s else self._vel[sl]
             target_acc[sl] = 0.0
-            if tau >= path.duration_s:
+            pressing = force_n is not None and tau >= 0.5 * path.duration_s and \
+                float(force_n[i] @ -self._normals[i]) > self.CONTACT_N
+            if pressing:
+                self._hold_at = np.array(joints_rad[sl], dtype=float)
+            if tau >= path.duration_s or pressing:
                 self._stage, self._since = _Stage.CLOSE, t_s
                 self._attempts += 1
                 commands[i] = GripperCommand.CLOSE
             return "", i
         # CLOSE
-        end = self._path.joints_rad[-1]
-        target[sl] = end[sl]
+        target[sl] = self._path.joints_rad[-1][sl] if self._hold_at is None else self._hold_at
         target_vel[sl] = 0.0
         target_acc[sl] = 0.0
         if state is GripperState.HOLDING:
