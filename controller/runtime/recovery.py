@@ -81,6 +81,7 @@ class Recovery:
         self._normals: dict[int, np.ndarray] = {}
         self._path: Trajectory | None = None
         self._hold_at: np.ndarray | None = None  # where the foot met the rock before its path ended
+        self._press0: float | None = None  # what the foot pressed on the rock when its move began
         self._joint = np.zeros(12)
         self._vel = np.zeros(12)
 
@@ -151,7 +152,8 @@ class Recovery:
                                 base_quat_xyzw=quat, joint_acc_rad_s2=acc)
         return ""
 
-    CONTACT_N = 0.05  # a foot pressing on the rock this hard along -normal has reached it
+    CONTACT_N = 0.1  # a foot pressing on the rock this much harder than when it set off has reached it
+    # (above the estimate's noise on the robot: the XM430's present current comes in ~30 mN foot-force steps)
 
     def update(self, t_s: float, grippers: tuple[GripperState, ...], joints_rad: np.ndarray,
                target: np.ndarray, target_vel: np.ndarray, target_acc: np.ndarray,
@@ -178,6 +180,7 @@ class Recovery:
                     return self._fail(t_s, why)
                 self._stage, self._since = _Stage.MOVE, t_s
                 self._hold_at = None
+                self._press0 = None
             elif state is GripperState.FAULT:
                 return self._fail(t_s, f"gripper {limb} reports a fault")
             elif t_s - self._since > self.open_timeout_s:
@@ -192,8 +195,10 @@ class Recovery:
             target[sl] = self._joint[sl]
             target_vel[sl] = 0.0 if tau >= path.duration_s else self._vel[sl]
             target_acc[sl] = 0.0
+            if force_n is not None and self._press0 is None:
+                self._press0 = float(force_n[i] @ -self._normals[i])
             pressing = force_n is not None and tau >= 0.5 * path.duration_s and \
-                float(force_n[i] @ -self._normals[i]) > self.CONTACT_N
+                float(force_n[i] @ -self._normals[i]) - self._press0 > self.CONTACT_N
             if pressing:
                 self._hold_at = np.array(joints_rad[sl], dtype=float)
             if tau >= path.duration_s or pressing:

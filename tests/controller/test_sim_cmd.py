@@ -62,17 +62,35 @@ def test_bad_flags_are_one_clear_error_line():
     assert proc.stderr.strip().splitlines() == ["astroclimb: error: --hurst: expected a number in (0, 1), got 1.5"]
 
 
-def test_a_gripper_lost_mid_swing_is_found_the_next_cycle():
-    """The rock under rf crumbles while rh swings (issue 14's case): the controller finds rf lost the
-    next cycle, in the swing, from its gripper's report; the robot is never held by fewer than two feet.
-    (Whether the recovery then succeeds depends on how the robot turns about the two feet left: see the
-    README's grip section; it is not asserted here.)"""
+def assert_recovered_from_one_loss(s, limb, within_s):
+    """Issue 14's walk: one loss, found within ``within_s`` of the world's event, one recovery that holds,
+    and the walk finished on four feet, never held by fewer than two."""
+    assert [x["limb"] for x in s["grip_losses"]] == [limb]
+    assert 0.0 <= s["grip_losses"][0]["detected_after_s"] <= within_s
+    assert [(r["limb"], r["ok"]) for r in s["recoveries"]] == [(limb, True)]
+    assert s["steps_completed"] == 4 and s["final_phase"] == "done"
+    assert s["holding_at_end"] == 4 and not s["adrift"]
+    assert [d["cause"] for d in s["detachments"]] == ["injected"]  # nothing else let go
+
+
+def test_a_gripper_lost_mid_swing_is_found_the_next_cycle_and_recovered():
+    """The rock under rf crumbles while rh swings: the gripper reports it, the controller finds it the
+    next cycle, lets rh land (on two feet the robot turns, so rh descends until it touches), brings rf
+    back to its foothold and walks on."""
     s = simulate(load_config(), sim_args(fault=["detach:rf@5.0"], scenario=None))
-    first = s["grip_losses"][0]
-    assert (first["limb"], first["phase"], first["cause"]) == ("rf", "swing", "gripper reports empty")
-    assert first["detected_after_s"] <= 0.02
-    assert s["recoveries"] and s["recoveries"][0]["limb"] == "rf"
-    assert not s["adrift"]
+    assert_recovered_from_one_loss(s, "rf", 0.02)
+    assert s["grip_losses"][0]["cause"] == "gripper reports empty"
+
+
+def test_a_silent_loss_is_found_by_its_hold_check_before_any_other_gripper_opens():
+    """The gripper keeps saying it holds: rf goes quiet mid-swing, the supports are drawn, rf does not
+    resist, and it is lost, half a second at most after the rock crumbled; no release before it."""
+    s = simulate(load_config(), sim_args(fault=["detach-silent:rf@5.0"], scenario=None))
+    assert_recovered_from_one_loss(s, "rf", 0.5)
+    assert s["grip_losses"][0]["cause"].startswith("silent loss")
+    found = s["grip_losses"][0]["t_s"]
+    opened = [t["t_s"] for t in s["transitions"] if t["from"] == "release" and t["to"] == "swing" and t["t_s"] > 5.0]
+    assert opened and opened[0] > found
 
 
 def test_a_standing_robot_reads_its_holds_noise_floor():

@@ -116,3 +116,16 @@ def test_hil_faults_still_raise_hil_error_and_know_the_new_kinds(dxl_cfg):
     with pytest.raises(FaultError):  # the same error is the shared grammar's too
         parse_fault("detach:rf@1:2")
     assert issubclass(HilFaultError, HilError) and issubclass(HilFaultError, FaultError)
+
+
+def test_through_the_real_drivers_a_lost_grip_is_found_and_recovered_like_in_sim():
+    """`astroclimb hil --cycles 1 --fault detach:rf@5.0` with hil's own config: the gripper servo reads as
+    a closed, empty gripper through the driver, the controller finds rf lost, recovers it, walks on."""
+    from controller.config import load_config
+    from tests.hil.conftest import DXL
+
+    s = hil_walk(load_config(DXL), walk_args(faults=("detach:rf@5.0",)))
+    assert [x["limb"] for x in s["grip_losses"]] == ["rf"] and s["grip_losses"][0]["detected_after_s"] <= 0.02
+    assert [(r["limb"], r["ok"]) for r in s["recoveries"]] == [("rf", True)]
+    assert s["steps_completed"] == 4 and s["final_phase"] == "done"
+    assert s["holding_at_end"] == 4 and not s["adrift"]
