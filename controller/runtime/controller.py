@@ -543,7 +543,7 @@ class Controller:
             self._holds_confirmed = kind == "confirm" or self._holds_confirmed
             return
         q = state.joint_pos_rad
-        jac = self.model.dynamics(self.model.configuration(q)).J_m  # once per check, not per cycle
+        jac = g.jacobians  # this cycle's, from the hold estimate's kernel (no Pinocchio call in the loop)
         if centre is None:
             centre = [i for i in range(len(g.limbs)) if g.supporting[i] and g.status[i] is not HoldStatus.LOST]
         self.check.start(state.t_s, limbs, self.model.feet_in_base(q), jac, g.force_n, centre,

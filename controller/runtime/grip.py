@@ -107,6 +107,7 @@ class HoldEstimator:
         self.force_n = np.zeros((n, 3))  # filtered, base frame: the pull of each foot on its gripper
         self.pull_n = np.zeros(n)  # filtered pull as the detachment rule counts it (see grip_kernel)
         self.normals_base = np.tile([0.0, 0.0, 1.0], (n, 1))
+        self.jacobians = np.zeros((n, 3, 3))  # each foot's Jacobian at this cycle's joints (base frame)
         self._primed = np.zeros(n, dtype=np.bool_)
         self.supporting = [False] * n
         self.status = [HoldStatus.FREE] * n
@@ -159,7 +160,7 @@ class HoldEstimator:
         if self.new_losses:
             self.new_losses.clear()
         foot_forces(joint_pos_rad, joint_effort_nm, self._geom, self._alpha, self.normals_base,
-                    self.force_raw_n, self.force_n, self.pull_n, self._primed)
+                    self.force_raw_n, self.force_n, self.pull_n, self._primed, self.jacobians)
         p = self.p
         worst, worst_i = 0.0, -1
         for i in range(len(self.limbs)):

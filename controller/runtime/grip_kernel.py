@@ -24,12 +24,13 @@ from numba import njit
 
 
 @njit(cache=True)
-def foot_forces(q, tau, geom, alpha, normals, force_raw, force_filt, pull, primed):  # pragma: no cover
+def foot_forces(q, tau, geom, alpha, normals, force_raw, force_filt, pull, primed, jac):  # pragma: no cover
     """Write each limb's raw and filtered foot force (base frame, N) and the filtered pull.
 
     q, tau (12,) joint angles and efforts in limb order; geom (L, 9) from ``ik_kernel.limb_constants``;
     alpha the low-pass coefficient in (0, 1]; normals (L, 3) outward surface normals in the base frame.
-    force_raw, force_filt (L, 3) and pull (L,) are written; ``primed`` (L,) bool: False starts a limb's
+    force_raw, force_filt (L, 3), pull (L,) and jac (L, 3, 3), each limb's foot Jacobian in the base
+    frame, are written; ``primed`` (L,) bool: False starts a limb's
     filter at the raw value (then set True). A limb whose Jacobian is singular, or whose inputs are not
     finite, gets NaN and its filter restarts.
     """
@@ -51,6 +52,9 @@ def foot_forces(q, tau, geom, alpha, normals, force_raw, force_filt, pull, prime
         j00, j10, j20 = cy * hx1 - sy * hy1, sy * hx1 + cy * hy1, 0.0
         j01, j11, j21 = cy * hx2 - sy * hy2, sy * hx2 + cy * hy2, dz2
         j02, j12, j22 = cy * hx3 - sy * hy3, sy * hx3 + cy * hy3, dz3
+        jac[l, 0, 0], jac[l, 0, 1], jac[l, 0, 2] = j00, j01, j02
+        jac[l, 1, 0], jac[l, 1, 1], jac[l, 1, 2] = j10, j11, j12
+        jac[l, 2, 0], jac[l, 2, 1], jac[l, 2, 2] = j20, j21, j22
         # solve J^T f = tau: rows of J^T are the columns of J
         a00, a01, a02 = j00, j10, j20
         a10, a11, a12 = j01, j11, j21
@@ -91,4 +95,4 @@ def warm_up() -> None:
     """Load (or compile) the kernel now, so the first control cycle does not pay for it."""
     geom = np.array([[0.05, 0.05, 0.0, 0.8, 0.03, 0.0, 0.02, 0.1, 0.15]] * 4)
     foot_forces(np.full(12, 0.3), np.zeros(12), geom, 0.5, np.tile([0.0, 0.0, 1.0], (4, 1)),
-                np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4), np.zeros(4, np.bool_))
+                np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4), np.zeros(4, np.bool_), np.zeros((4, 3, 3)))

@@ -39,15 +39,18 @@ def efforts_for(model: RobotModel, q: np.ndarray, forces: np.ndarray) -> np.ndar
     return np.concatenate([J[i].T @ forces[i] for i in range(4)])
 
 
-def test_foot_force_from_efforts_matches_pinocchio_jacobians(model, stance):
+def test_foot_force_and_jacobian_from_efforts_match_pinocchio(model, stance):
     rng = np.random.default_rng(3)
     geom = limb_constants(model.limb_geometry)[0]
     for _ in range(20):
         q = stance + rng.normal(0.0, 0.25, 12)
         f = rng.normal(0.0, 0.5, (4, 3))
         raw, filt, pull, primed = np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4), np.zeros(4, np.bool_)
-        foot_forces(q, efforts_for(model, q, f), geom, 1.0, np.tile([0.0, 0.0, 1.0], (4, 1)), raw, filt, pull, primed)
+        jac = np.zeros((4, 3, 3))
+        foot_forces(q, efforts_for(model, q, f), geom, 1.0, np.tile([0.0, 0.0, 1.0], (4, 1)), raw, filt, pull,
+                    primed, jac)
         np.testing.assert_allclose(raw, f, atol=1e-9)
+        np.testing.assert_allclose(jac, model.dynamics(model.configuration(q)).J_m, atol=1e-12)
 
 
 def test_pull_counts_as_the_detachment_rule_does(model, stance):
@@ -56,7 +59,7 @@ def test_pull_counts_as_the_detachment_rule_does(model, stance):
     f = np.array([[0.3, 0.0, 0.4], [0.3, 0.0, -0.4], [0.0, 0.0, -0.8], [0.0, 0.0, 0.0]])
     raw, filt, pull, primed = np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4), np.zeros(4, np.bool_)
     foot_forces(stance, efforts_for(model, stance, f), geom, 1.0, np.tile([0.0, 0.0, 1.0], (4, 1)),
-                raw, filt, pull, primed)
+                raw, filt, pull, primed, np.zeros((4, 3, 3)))
     np.testing.assert_allclose(pull, [0.5, 0.3, 0.0, 0.0], atol=1e-9)
 
 
@@ -64,7 +67,8 @@ def test_a_singular_limb_gives_no_estimate_rather_than_a_wrong_one(model):
     geom = limb_constants(model.limb_geometry)[0]
     q = np.zeros(12)  # every knee straight: the limb cannot push along itself
     raw, filt, pull, primed = np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4), np.zeros(4, np.bool_)
-    foot_forces(q, np.ones(12), geom, 1.0, np.tile([0.0, 0.0, 1.0], (4, 1)), raw, filt, pull, primed)
+    foot_forces(q, np.ones(12), geom, 1.0, np.tile([0.0, 0.0, 1.0], (4, 1)), raw, filt, pull, primed,
+                np.zeros((4, 3, 3)))
     assert np.isnan(raw).all() and not primed.any()
 
 
