@@ -126,6 +126,7 @@ class Controller:
         self._refit_generation = 0
         self._aim = np.zeros(n)  # the target with the hold check's draw on it (preallocated)
         self._grasp_in_place = False
+        self._close_all = False
         self._swing_checked = False  # SWING: a quiet support has been checked once in this swing
         self._descent_for = -1
         self._descent_m = 0.0
@@ -192,13 +193,13 @@ class Controller:
                 self._pause_since = t
             elif t - self._pause_since > self.p.grip.pause_max_s:
                 g = self.grip
-                self.machine.go(t, Phase.HOLD, f"hold-force guard: paused {t - self._pause_since:.2f} s "
+                self._hold(t, f"hold-force guard: paused {t - self._pause_since:.2f} s "
                                 f"(> {self.p.grip.pause_max_s:g} s) with {g.limbs[g.max_pull_limb]} pulled "
                                 f"{g.max_pull_n:.3f} N")
         else:
             self._pause_since = None
         if phase is Phase.WAIT and self.plan_errors and self.next_plan is None:
-            self.machine.go(t, Phase.HOLD, f"no plan for step {self.machine.step}: {self.plan_errors[-1]}")
+            self._hold(t, f"no plan for step {self.machine.step}: {self.plan_errors[-1]}")
         new_phase = self.machine.tick(inputs)
         if new_phase is not phase:
             self._enter(new_phase, phase, state)
@@ -227,11 +228,19 @@ class Controller:
         try:
             smoothed = self.smoother.update(aim, self._target_vel, self._target_acc)
         except SmoothingError as exc:
-            self.machine.go(t, Phase.HOLD, f"smoothing failed: {exc}")
+            self._hold(t, f"smoothing failed: {exc}")
             self.smoother.reset(self.guard.last_rad)
             smoothed = self.smoother.position_rad
         joints = self.guard.safe(smoothed)
+        if self._close_all:  # a hold the controller itself decided: every gripper closes, as the gait's own
+            self._close_all = False
+            self._grippers_out[:] = [GripperCommand.CLOSE] * len(self._grippers_out)
         return Command(joints.copy(), self.smoother.velocity_rad_s.copy(), tuple(self._grippers_out))
+
+    def _hold(self, t_s: float, cause: str) -> None:
+        """Hold (keep position, every gripper closed) for a reason the controller found, not the gait."""
+        self.machine.go(t_s, Phase.HOLD, cause)
+        self._close_all = True
 
     # ------------------------------------------------------------------ helpers
     def _start(self, state: RobotState) -> None:
@@ -420,7 +429,7 @@ class Controller:
             return False
         self.worker.discard(key)
         if outcome.plan is None:
-            self.machine.go(state.t_s, Phase.HOLD, f"base move after the grasp: {outcome.error}")
+            self._hold(state.t_s, f"base move after the grasp: {outcome.error}")
             return False
         self._refit = outcome.plan
         return True
@@ -589,7 +598,7 @@ class Controller:
             self._check_kind = ""
         if not self.p.grip.recover:
             first = g.new_losses[0]
-            self.machine.go(state.t_s, Phase.HOLD, f"{first.limb} lost: {first.cause}; recovery is off")
+            self._hold(state.t_s, f"{first.limb} lost: {first.cause}; recovery is off")
         elif self.recovery.active:
             for loss in g.new_losses:  # lost while another foot recovers: it goes back after that one
                 i = g.limbs.index(loss.limb)
