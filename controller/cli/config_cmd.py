@@ -1,9 +1,16 @@
-"""`astroclimb check-config`: validate a setup file and show what it resolves to."""
+"""`astroclimb check-config`: validate a setup file and show what it resolves to.
+
+The controller's sections are validated when the file loads; a ``[hardware]`` table is validated here
+too, by the drivers that own it (``drivers.setup.parse_hardware``), so the first command an operator runs
+when wiring a robot names a wrong port, ID or offset before anything is opened.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+from collections.abc import Mapping
+from typing import Any
 
 from controller.cli.common import add_config_arg, add_json_arg, config_of, emit
 
@@ -15,16 +22,50 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def plain(value: Any) -> Any:
+    """``value`` as JSON-ready data: dataclasses and read-only mappings (the ``[hardware]`` table) become
+    dicts, tuples lists, paths strings."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    return str(value)
+
+
+def hardware_summary(cfg: Any) -> dict[str, Any] | None:
+    """The ``[hardware]`` wiring as the drivers read it (None when the setup has none); raises the
+    drivers' HardwareConfigError naming the key when it is wrong."""
+    if cfg.hardware is None:
+        return None
+    from drivers.setup import parse_hardware
+
+    hw = parse_hardware(cfg.hardware, cfg.source)
+    return {"buses": [b.name for b in hw.buses], "can": [c.name for c in hw.can], "joints": len(hw.joints),
+            "dynamixel_joints": sum(1 for j in hw.joints if j.kind == "dynamixel"),
+            "mit_joints": sum(1 for j in hw.joints if j.kind == "mit"),
+            "grippers": len(hw.grippers), "imu": hw.imu is not None}
+
+
 def run(args: argparse.Namespace) -> int:
     cfg = config_of(args)
-    result = {"ok": True, "config": dataclasses.asdict(cfg)}
+    result = {"ok": True, "config": plain(cfg), "hardware": hardware_summary(cfg)}
 
     def human(r: dict) -> str:
         lines = [f"{cfg.source}: ok"]
         for name, value in r["config"].items():
-            if isinstance(value, dict):
+            if isinstance(value, dict) and name != "hardware":
                 lines.append(f"[{name}]")
                 lines += [f"  {k} = {v}" for k, v in value.items()]
+        h = r["hardware"]
+        if h is not None:
+            lines.append("[hardware]  (checked by the drivers)")
+            lines.append(f"  buses {', '.join(h['buses']) or '-'}; CAN {', '.join(h['can']) or '-'}; "
+                         f"{h['joints']} joints ({h['dynamixel_joints']} Dynamixel, {h['mit_joints']} MIT), "
+                         f"{h['grippers']} grippers, IMU {'yes' if h['imu'] else 'no'}")
         return "\n".join(lines)
 
     emit(result, args.json, human)
