@@ -252,6 +252,8 @@ def decode(raw: bytes | bytearray) -> Packet:
     crc = raw[-2] | raw[-1] << 8
     if crc16(raw[:-2]) != crc:
         raise ValueError("CRC mismatch")
+    if raw[7] == STATUS and length < 4:
+        raise ValueError(f"status packet with LEN {length}: no error byte")
     return _packet_of(raw, 7 + length)
 
 
@@ -326,6 +328,11 @@ class Receiver:
                 self.crc_errors += 1
                 self.dropped_bytes += 1
                 del buf[:1]
+                continue
+            if buf[7] == STATUS and length < 4:  # a status must carry its error byte: not a packet
+                self.length_errors += 1
+                self.dropped_bytes += total
+                del buf[:total]
                 continue
             pkt = _packet_of(buf, total)
             del buf[:total]

@@ -94,7 +94,8 @@ def _drain(rx: p.Receiver) -> list[p.Packet]:
             return out
 
 
-valid_packets = st.builds(lambda i, inst, params: p.encode(i, inst, params),
+# a status packet (0x55) always carries its error byte: at least one param
+valid_packets = st.builds(lambda i, inst, params: p.encode(i, inst, params if inst != 0x55 or params else b"\x00"),
                           st.integers(0, 252), st.sampled_from([1, 2, 3, 0x55, 0x82, 0x83]), st.binary(max_size=40))
 
 
@@ -126,3 +127,22 @@ def test_corrupted_packet_is_rejected_and_next_found(first, second, data):
     rx = p.Receiver()
     rx.feed(bytes(bad) + second)
     assert _drain(rx) == [p.decode(second)]  # the damaged one is never taken for a packet
+
+
+def test_a_status_packet_without_its_error_byte_is_refused_not_a_crash():
+    """LEN = 3 is INST and CRC only: a status with no error byte. Built here from the e-manual's layout
+    (header, ID, LEN, INST 0x55, CRC-16 over everything before it), not with the project's encoder."""
+    from drivers.dynamixel.protocol import Receiver, crc16, decode
+
+    body = bytes([0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x55])
+    c = crc16(body)
+    raw = body + bytes([c & 0xFF, c >> 8])
+    with pytest.raises(ValueError, match="no error byte"):
+        decode(raw)
+    rx = Receiver()
+    good = bytes([0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x04, 0x00, 0x55, 0x00])
+    g = crc16(good)
+    rx.feed(raw + good + bytes([g & 0xFF, g >> 8]))
+    pkt = rx.next_packet()
+    assert pkt is not None and pkt.id == 1 and pkt.error == 0  # the bad one dropped, the next one read
+    assert rx.length_errors == 1
