@@ -167,10 +167,18 @@ class DynamixelBus:
 
     def receive(self, ids: Sequence[int], rx_bytes: int, timeout_s: float,
                 out: dict[int, Packet] | None = None) -> dict[int, Packet]:
-        """Collect status packets from ``ids`` (any order) until all arrived or the timeout passed."""
+        """Collect status packets from ``ids`` (any order) until each of them answered this request or the
+        timeout passed.
+
+        ``out`` may already hold replies from an earlier attempt (a retry adds to the first try's
+        result); only the packets that arrive during this call count towards ``ids``, so a retry waits for
+        its own answers. Returning early on the earlier replies would report a servo that answers the
+        retry as missing, and let the next request go out while it is still answering (a collision on
+        the half-duplex line)."""
         port = self._need_port()
         got: dict[int, Packet] = {} if out is None else out
         want = len(ids)
+        seen: set[int] = set()  # the IDs that answered this request
         deadline = time.monotonic() + timeout_s
         self._set_timeout(port, timeout_s)
         rx = self.rx
@@ -180,8 +188,9 @@ class DynamixelBus:
             while pkt is not None:
                 if pkt.is_status and pkt.id in ids:
                     got[pkt.id] = pkt
+                    seen.add(pkt.id)
                 pkt = rx.next_packet()
-            if len(got) >= want:
+            if len(seen) >= want:
                 return got
             if time.monotonic() >= deadline:
                 self.expired_waits += 1
@@ -194,6 +203,7 @@ class DynamixelBus:
                         while pkt is not None:
                             if pkt.is_status and pkt.id in ids:
                                 got[pkt.id] = pkt
+                                seen.add(pkt.id)
                             pkt = rx.next_packet()
                 return got
             try:
@@ -323,12 +333,14 @@ class DynamixelBus:
         """One packet, no reply."""
         self.send(proto.sync_write(address, length, items))
 
-    def sync_read(self, address: int, length: int, ids: Sequence[int]) -> dict[int, Packet]:
+    def sync_read(self, address: int, length: int, ids: Sequence[int],
+                  retries: int | None = None) -> dict[int, Packet]:
         """One request; each servo answers in turn. Missing servos are absent from the result;
-        they are asked again (only they) while the retry budget lasts."""
+        they are asked again (only they) while the retry budget lasts (``retries``, default the bus's:
+        a caller that repeats the read itself, e.g. a read-back loop, passes 0)."""
         got: dict[int, Packet] = {}
         missing = list(ids)
-        for _ in range(self.retries + 1):
+        for _ in range((self.retries if retries is None else retries) + 1):
             req = proto.sync_read(address, length, missing)
             rx_bytes = len(missing) * (STATUS_OVERHEAD + length)
             self.send(req)
