@@ -138,9 +138,12 @@ class MitMotor:
     """One MIT-mode actuator on a python-can bus."""
 
     def __init__(self, bus: Any, can_id: int, model: str = "AK80-6", *, name: str = "",
-                 timeout_s: float = 0.01, clock: Callable[[], float] = time.monotonic) -> None:
+                 timeout_s: float = 0.01, clock: Callable[[], float] = time.monotonic, master_id: int = 0) -> None:
+        """``master_id``: the arbitration ID the motors answer on (the host's; 0 on most firmware)."""
         self.bus = bus
         self.can_id = can_id
+        self.master_id = master_id
+        self.ignored_frames = 0  # frames on the reply ID that were not a reply (short, or garbled)
         self.ranges = MIT_MODELS[model]
         self.timeout_s = timeout_s
         self.clock = clock
@@ -178,8 +181,11 @@ class MitMotor:
         self._send(pack_command(self.ranges, *values))
 
     def accept(self, data: bytes) -> MitReply | None:
-        """Take a reply frame if it is this motor's."""
+        """Take a reply's data if it is this motor's: its ID first, 6 or 8 bytes (else None, counted)."""
         if not data or data[0] != self.can_id:
+            return None
+        if len(data) not in (6, 8):
+            self.ignored_frames += 1
             return None
         self.last = unpack_reply(self.ranges, bytes(data))
         self.last_reply_s = self.clock()
@@ -192,8 +198,15 @@ class MitMotor:
             if left <= 0:
                 raise NoReplyError(self.device, f"no reply within {self.timeout_s * 1e3:.1f} ms")
             msg = self.bus.recv(timeout=left)
-            if msg is not None and self.accept(msg.data):
+            if msg is not None and self.accept_frame(msg):
                 return self.last  # type: ignore[return-value]
+
+    def accept_frame(self, msg: Any) -> MitReply | None:
+        """A received frame, if it is this motor's reply: on the master ID, never a command frame that
+        another node sent to a motor (its first byte can equal any motor's ID)."""
+        if msg.arbitration_id != self.master_id or getattr(msg, "is_extended_id", False):
+            return None
+        return self.accept(msg.data)
 
     def silent(self) -> bool:
         """True when the motor has not answered for longer than the timeout since it was first addressed."""
@@ -224,6 +237,6 @@ class MitGroup:
             if msg is None or not msg.data:
                 continue
             m = self.motors.get(msg.data[0])
-            if m is not None and m.accept(msg.data):
+            if m is not None and m.accept_frame(msg):
                 pending.discard(m.can_id)
         return [m for m in self.motors.values() if m.silent()]

@@ -90,3 +90,18 @@ def test_silent_motor_is_named_and_reported(buses):
     assert silent == [m]
     with pytest.raises(ValueError, match="NaN"):
         m.command(float("nan"), 0, 0, 0, 0)
+
+
+def test_a_reply_is_taken_by_its_arbitration_id_not_by_its_first_byte(buses):
+    """A command another node sends to motor 2 can start with the byte 0x02 (its position's high byte);
+    only frames on the master ID are replies. A short frame on the master ID is ignored, not a crash."""
+    host, motor_side = buses
+    r = MIT_MODELS["AK70-10"]
+    m = MitMotor(host, 2, "AK70-10", timeout_s=0.05)
+    command_to_2 = bytes([0x02]) + pack_command(r, 1.0, 0.0, 50.0, 1.0, 0.0)[1:]
+    motor_side.send(can.Message(arbitration_id=2, data=command_to_2, is_extended_id=False))  # not a reply
+    motor_side.send(can.Message(arbitration_id=0, data=bytes([0x02, 0x80]), is_extended_id=False))  # short
+    motor_side.send(can.Message(arbitration_id=0, data=pack_reply(r, 2, -0.25, 0.0, 0.0), is_extended_id=False))
+    got = m.wait_reply()
+    assert abs(got.position_rad + 0.25) < 1e-3
+    assert m.ignored_frames == 1
