@@ -49,6 +49,7 @@ HEALTH_SIZE = 25  # ... through Present Input Voltage (144) and Present Temperat
 GOAL_ADDRESS = 116
 TORQUE_ADDRESS = 64
 GOAL_CURRENT_ADDRESS = 102
+TORQUE_OFF_TRIES = 3  # torque-off sends (each read back) per servo in the cycle that turns torque off
 _STATE = struct.Struct("<BB2xhii")  # moving, moving status, (pwm), current/load, velocity, position
 MIT_ERRORS = {1: "overheat", 2: "overcurrent", 3: "overvoltage", 4: "undervoltage", 5: "encoder",
               6: "phase_imbalance"}  # CubeMars error byte (8-byte replies)
@@ -161,6 +162,9 @@ class HardwareBackend:
         self._cycle = 0
         self._imu_t = -math.inf  # backend time of the last fresh IMU sample
         self._torque_on: bool | None = None
+        # torque-off that could not be confirmed: (bus index, servo ID) -> why; retried every torque-off
+        # cycle, reported by read() as a fatal DeviceFault naming the servo
+        self._torque_unconfirmed: dict[tuple[int, int], str] = {}
         self._open = False
 
     # ------------------------------------------------------------------ set-up
@@ -446,6 +450,12 @@ class HardwareBackend:
         for b in self._buses:
             for k, sv in enumerate(b.servos):
                 b.mask[k] = not (sv.health.fatal or sv.health.hardware_error)
+        if self._torque_unconfirmed:
+            for bi, b in enumerate(self._buses):
+                for sv in b.servos:
+                    why = self._torque_unconfirmed.get((bi, sv.id))
+                    if why is not None:
+                        faults.append(DeviceFault(sv.device, "torque_off", why, fatal=True))
         return RobotState(t, self._pos.copy(), self._vel.copy(), self._eff.copy(), imu, grippers,
                           tuple(faults), valid=any_fresh)
 
@@ -636,7 +646,13 @@ class HardwareBackend:
         return ImuSample(lin, gyro, valid=(t - self._imu_t) <= s.max_age_s)
 
     def write(self, command: Command) -> None:
-        """Send one cycle's goals; a malformed or out-of-range command raises and sends nothing."""
+        """Send one cycle's goals; a malformed or out-of-range command raises and sends nothing.
+
+        ``torque_on=False`` (the e-stop) turns torque off on every servo of every bus, faulty ones
+        included, and confirms it by reading Torque Enable back (:meth:`_torque_off`); only then is the
+        cost of a read-back paid, a torque-on cycle sends what it always did. A bus whose port fails is
+        collected, not raised at once: the other buses and the MIT actuators still get this cycle's
+        frames, then the first error is raised (the others attached as notes)."""
         if not self._open:
             raise DriverError("hardware backend", "not open")
         q = np.asarray(command.joint_pos_rad, dtype=float)
@@ -677,15 +693,27 @@ class HardwareBackend:
                     except DriverError as exc:
                         sv.health.errors += 1
                         sv.health.last_error = str(exc)
+        errors: list[DriverError] = []  # a failing bus must not keep the others from their torque-off
         for b in self._buses:
-            b.io.write(b.goals, b.mask)
-        if command.torque_on != self._torque_on:
-            value = b"\x01" if command.torque_on else b"\x00"
-            for b in self._buses:
-                items = [(sv.id, value) for sv, m in zip(b.servos, b.mask) if m]
-                if items:
-                    b.bus.sync_write(TORQUE_ADDRESS, 1, items)
-            self._torque_on = command.torque_on
+            try:
+                b.io.write(b.goals, b.mask)
+            except DriverError as exc:
+                errors.append(exc)
+        if command.torque_on:
+            if errors:  # nothing is torqued on while a bus is failing
+                raise self._joined(errors)
+            if self._torque_on is not True:
+                for b in self._buses:
+                    items = [(sv.id, b"\x01") for sv, m in zip(b.servos, b.mask) if m]
+                    if items:
+                        b.bus.sync_write(TORQUE_ADDRESS, 1, items)
+                self._torque_on = True
+                self._torque_unconfirmed.clear()
+        elif self._torque_on is not False:
+            self._torque_off(None, TORQUE_OFF_TRIES, errors)
+            self._torque_on = False
+        elif self._torque_unconfirmed:  # still e-stopped: one more try for the servos not confirmed off
+            self._torque_off(set(self._torque_unconfirmed), 1, errors)
         gains = command.torque_on
         for cb in self._can:
             for a in cb.actuators:
@@ -699,3 +727,58 @@ class HardwareBackend:
                 self._can_send(cb, a, a.frame)
             cb.sent = True
             cb.sent_s = time.monotonic()
+        if errors:
+            raise self._joined(errors)
+
+    @staticmethod
+    def _joined(errors: list[DriverError]) -> DriverError:
+        """The first of a cycle's bus errors, with the others attached as notes (each names its port)."""
+        first = errors[0]
+        for other in errors[1:]:
+            first.add_note(f"also: {other}")
+        return first
+
+    def _torque_off(self, only: set[tuple[int, int]] | None, tries: int, errors: list[DriverError]) -> None:
+        """Torque off every servo on every bus (``only``: just these (bus index, ID)), faulty ones included,
+        and confirm it: Torque Enable is read back and the write re-sent to each servo that does not read
+        0, up to ``tries`` sends. The Sync Write is unacknowledged, so a lost packet, a servo busy with an
+        error or one that ignores the write would otherwise keep holding torque through an e-stop. A servo
+        that cannot be confirmed goes into ``_torque_unconfirmed`` (reported by :meth:`read` as a fatal
+        fault naming it, retried next torque-off cycle); a bus that raises is collected into ``errors``
+        and the other buses still get their torque-off."""
+        unconfirmed: dict[tuple[int, int], str] = {}
+        for bi, b in enumerate(self._buses):
+            pending = [sv for sv in b.servos if only is None or (bi, sv.id) in only]
+            why: dict[int, str] = {}
+            sent = 0
+            try:
+                while pending and sent < tries:
+                    b.bus.sync_write(TORQUE_ADDRESS, 1, [(sv.id, b"\x00") for sv in pending])
+                    sent += 1
+                    got = b.bus.sync_read(TORQUE_ADDRESS, 1, [sv.id for sv in pending], retries=0)
+                    still = []
+                    for sv in pending:
+                        pkt = got.get(sv.id)
+                        if pkt is None:
+                            why[sv.id] = "no reply to the Torque Enable read-back"
+                        elif len(pkt.params) != 2 or pkt.params[0] & 0x7F:
+                            why[sv.id] = (f"Torque Enable read-back failed: "
+                                          f"{proto.describe_error(pkt.params[0]) if pkt.params else 'no data'}")
+                        elif pkt.params[1]:
+                            why[sv.id] = "Torque Enable still reads 1"
+                        else:
+                            continue
+                        still.append(sv)
+                    pending = still
+            except DriverError as exc:
+                errors.append(exc)
+                for sv in pending:
+                    why[sv.id] = f"torque off not sent or not read back ({exc})"
+            for sv in pending:
+                unconfirmed[bi, sv.id] = f"torque off not confirmed after {sent} tries: {why[sv.id]}"
+        if only is None:
+            self._torque_unconfirmed = unconfirmed
+        else:
+            for key in only:
+                self._torque_unconfirmed.pop(key, None)
+            self._torque_unconfirmed.update(unconfirmed)
