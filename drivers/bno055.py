@@ -56,6 +56,23 @@ def decode_sample(data: bytes, t_s: float) -> ImuReading:
     return ImuReading(t_s, lin, gyro, quat)
 
 
+QUAT_NORM_TOL = 0.05  # the fused quaternion is unit to a few LSB of 2^14
+
+
+def implausible(r: ImuReading) -> str:
+    """Why a fused sample cannot be right, or "".
+
+    The UART protocol has no checksum: one noise byte inside a reply shifts every field after it and
+    still decodes. The fusion modes' quaternion is a unit quaternion, so a shifted reply shows as a norm
+    away from 1; a sensor that reset sits in CONFIG mode and reads all zeros."""
+    n = float(np.linalg.norm(r.quaternion_wxyz))
+    if abs(n - 1.0) <= QUAT_NORM_TOL:
+        return ""
+    if n == 0.0:
+        return "all-zero quaternion (the sensor is in CONFIG mode: did it reset?)"
+    return f"quaternion norm {n:.3f}, not 1 (a shifted or garbled reply)"
+
+
 class Bno055:
     """A BNO055 on a serial port (pyserial URL, path, or an open port object)."""
 
@@ -153,7 +170,12 @@ class Bno055:
     # ------------------------------------------------------------------ samples
     def read_sample(self) -> ImuReading:
         """Blocking read of gyro, quaternion and linear acceleration."""
-        self.latest = decode_sample(self.read_registers(REG_GYRO, SAMPLE_LEN), self.clock())
+        r = decode_sample(self.read_registers(REG_GYRO, SAMPLE_LEN), self.clock())
+        why = implausible(r)
+        if why:
+            self.errors += 1
+            raise ImuError(self.device, None, f"sample refused: {why}")
+        self.latest = r
         return self.latest
 
     def poll(self) -> ImuReading | None:
@@ -181,7 +203,12 @@ class Bno055:
                 self._pending_since = None
             elif len(rx) >= 2 + SAMPLE_LEN and rx[0] == 0xBB:
                 if rx[1] == SAMPLE_LEN:
-                    fresh = self.latest = decode_sample(bytes(rx[2:2 + SAMPLE_LEN]), now)
+                    r = decode_sample(bytes(rx[2:2 + SAMPLE_LEN]), now)
+                    why = implausible(r)
+                    if why:
+                        self._note(f"sample refused: {why}")
+                    else:
+                        fresh = self.latest = r
                 else:
                     self._note(f"reply of {rx[1]} bytes, expected {SAMPLE_LEN}")
                 rx.clear()

@@ -274,7 +274,7 @@ class HardwareBackend:
         cb = _CanBus(c, bus, given is None, [], {})
         self._can.append(cb)  # registered first, so close() releases it if a check below fails
         for k, j in members:
-            m = MitMotor(bus, j.id, j.model, name=j.name, timeout_s=c.timeout_s)
+            m = MitMotor(bus, j.id, j.model, name=j.name, timeout_s=c.timeout_s, master_id=c.master_id)
             m.device = f"{m.device} on CAN {c.interface}:{c.channel}"
             frame = can.Message(arbitration_id=j.id, data=bytearray(8), is_extended_id=False)
             a = _Actuator(k, m, j.direction, j.zero_rad, j.kp, j.kd, frame, DeviceHealth(m.device))

@@ -17,6 +17,7 @@ class FakeBno055:
         self.fail_next: list[int] = []  # status codes to answer with, one per request
         self.silent = False
         self.requests: list[bytes] = []
+        self.set_sample()  # a sensor in a fusion mode: its quaternion is a unit one
 
     def set_sample(self, gyro_lsb=(0, 0, 0), quat_lsb=(1 << 14, 0, 0, 0), lin_lsb=(0, 0, 0)) -> None:
         struct.pack_into("<3h", self.regs, 0x14, *gyro_lsb)

@@ -60,3 +60,58 @@ def test_poll_never_blocks_and_counts_errors():
     b.poll()
     b.poll()
     assert b.errors == 1 and "0x02" in b.last_error
+
+
+def _reply(gyro=(0, 0, 0), quat=(1 << 14, 0, 0, 0), lin=(0, 0, 0)) -> bytes:
+    """A read reply of the 26 sample bytes, from the datasheet's layout: BB, length, then gyro, euler,
+    quaternion and linear acceleration as little-endian int16 (euler zero)."""
+    import struct
+
+    return bytes((0xBB, 26)) + struct.pack("<13h", *gyro, 0, 0, 0, *quat, *lin)
+
+
+class _Wire:
+    """A port whose bytes the test writes: what the sensor sent, noise included."""
+
+    def __init__(self) -> None:
+        self.rx = bytearray()
+        self.port = "wire"
+
+    def write(self, data: bytes) -> int:
+        return len(data)
+
+    def read(self, n: int = 1) -> bytes:
+        out = bytes(self.rx[:n])
+        del self.rx[:n]
+        return out
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self.rx)
+
+    def reset_input_buffer(self) -> None:
+        self.rx.clear()
+
+
+def test_a_noise_byte_inside_a_reply_is_refused_not_read_as_a_shifted_sample():
+    wire = _Wire()
+    b = Bno055(wire, sleep=lambda s: None)
+    b._port = wire
+    assert b.poll() is None  # the request goes out
+    good = _reply(gyro=(16, 0, 0), lin=(100, 0, 0))
+    wire.rx += good[:9] + b"\x5a" + good[9:]  # one byte of line noise inside the gyro/euler fields
+    assert b.poll() is None
+    assert b.latest is None and b.errors == 1 and "shifted or garbled" in b.last_error
+    wire.rx += good  # the next reply is whole
+    r = b.poll()
+    assert r is not None and math.isclose(r.linear_acc_m_s2[0], 1.0)
+
+
+def test_a_sensor_that_reset_to_config_mode_reads_zeros_that_are_refused():
+    dev = FakeBno055()
+    b = imu(dev).open()
+    dev.set_sample(quat_lsb=(0, 0, 0, 0))  # after a reset: CONFIG mode, every data register zero
+    with pytest.raises(ImuError, match="CONFIG mode"):
+        b.read_sample()
+    assert b.poll() is None and b.poll() is None and b.latest is None
+    assert "CONFIG mode" in b.last_error
