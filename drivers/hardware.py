@@ -425,7 +425,7 @@ class HardwareBackend:
                     self._on_alert(b, sv)
                 if h.hardware_error:
                     kind, text = describe_hardware_error(h.hardware_error)
-                    faults.append(DeviceFault(sv.device, kind, f"hardware alert: {text}", fatal=True))
+                    faults.append(DeviceFault(sv.device, kind, f"hardware alert: {text}", fatal=h.fatal))
                 elif h.fatal:
                     faults.append(DeviceFault(sv.device, "recovered", "answers again; gets no goals until the "
                                               "backend is reopened", fatal=True))
@@ -610,15 +610,24 @@ class HardwareBackend:
             pass
 
     def _on_alert(self, b: _Bus, sv: _Servo) -> None:
+        """A status packet raised the alert bit: read which error (Hardware Error Status, 70) and whether
+        the servo's Shutdown mask (63) turned its torque off for it. An error outside the mask (the
+        default mask leaves an input-voltage error out) leaves the servo working: a warning, not fatal."""
         try:
             sv.health.hardware_error = b.bus.read_int(sv.id, 70, 1) or 0x80
         except HardwareAlertError as exc:
             sv.health.hardware_error = exc.hw_error or 0x80
         except DriverError:
             sv.health.hardware_error = 0x80
+        try:
+            shutdown = b.bus.read_despite_alert(sv.id, 63, 1)[0]
+        except (DriverError, IndexError):
+            shutdown = 0xFF  # unknown: assume the worst
         sv.health.errors += 1
-        sv.health.fatal = True
-        sv.health.last_error = f"hardware alert: {describe_hardware_error(sv.health.hardware_error)[1]}"
+        err = sv.health.hardware_error
+        sv.health.fatal = err == 0x80 or bool(err & shutdown)
+        sv.health.last_error = f"hardware alert: {describe_hardware_error(err)[1]}" + (
+            "" if sv.health.fatal else " (outside the Shutdown mask: torque stays on)")
 
     def _gripper_states(self, faults: list[DeviceFault], t: float) -> tuple[GripperState, ...]:
         if not self._grippers:

@@ -38,6 +38,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import signal
 import struct
 import time
 from dataclasses import dataclass, field
@@ -62,7 +64,7 @@ from hil.pty import DeviceLoop, HilError, WireDevice
 GOAL_ADDRESS = 116
 HIL_MARGIN_S = 0.02  # the drivers' timeout slack in HIL: covers the world's physics step between cycles
 GRIP_FRACTION = 0.7  # a holding gripper stops this far along from open to closed (its spines caught)
-HW_ERRORS = {"overload": 0x20, "overheat": 0x04}
+HW_ERRORS = {"overload": 0x20, "overheat": 0x04, "voltage": 0x01}  # Hardware Error Status bits (e-manual)
 MIT_ERROR_CODES = {"overheat": 1, "overload": 2}
 _RUN_IDS = iter(range(1, 1 << 30))
 
@@ -294,6 +296,8 @@ class Rig:
         if f.in_world:  # the world's hold; the gripper servo (if any) reports what the world's gripper does
             servo = next((g.servo.name for g in self.grippers if LIMBS[g.limb] == f.limb), None)
             return f"world: the {f.limb} foot's hold" + (f" (gripper servo {servo})" if servo else "")
+        if f.kind == "estop":
+            return "host: the e-stop input (SIGUSR1)"
         obj = self._target(f)
         if f.kind == "stall":
             if not isinstance(obj, Bno055Device):
@@ -535,8 +539,12 @@ class Rig:
                 self._set_fault(f.spec, False)
 
     def _set_fault(self, spec: FaultSpec, on: bool) -> None:
-        obj = self._target(spec)
         kind = spec.kind
+        if kind == "estop":  # the operator's button: down the same path as SIGUSR1 (the walk's handler)
+            if on:
+                os.kill(os.getpid(), signal.SIGUSR1)
+            return
+        obj = self._target(spec)
         if isinstance(obj, Bno055Device):
             obj.stalled = on
             return
@@ -564,6 +572,15 @@ class Rig:
                 obj.error = MIT_ERROR_CODES[kind]
 
     # ------------------------------------------------------------------ figures
+    def torque_on(self) -> list[str]:
+        """The emulated actuators that would still push: servos whose Torque Enable reads 1 (joints and
+        grippers) and MIT actuators in motor mode with a nonzero gain."""
+        out = [s.name for line in self.lines.values() for s in line.chain.servos.values() if s.torque_on]
+        for a in self.joint_mit:
+            if a is not None and a.motor_mode and (a.command[2] > 0.0 or a.command[3] > 0.0):
+                out.append(f"CAN id {a.can_id} ({self.joint_names[a.joint]})")
+        return out
+
     def stats(self) -> dict[str, Any]:
         """The emulators' side of a run: lines, steps, goals against limits, faults."""
         wall = np.array(self.step_wall_s) if self.step_wall_s else np.zeros(1)
@@ -571,6 +588,7 @@ class Rig:
         return {"world_steps": self.steps, "step_wall_p50_s": float(np.median(wall)),
                 "step_wall_max_s": float(wall.max()), "lines": lines,
                 "limits": self.limits.as_dict(), "faults_injected": [f.as_dict() for f in self.faults],
+                "torque_on_at_end": self.torque_on(),
                 "ports": self.ports()}
 
 

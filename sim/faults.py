@@ -49,11 +49,13 @@ from controller.backend import BackendError
 from controller.robot.describe import LIMBS
 
 WORLD_KINDS: tuple[str, ...] = ("detach", "detach-silent")
-BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "silent", "no_grasp", "stall")
-KINDS: tuple[str, ...] = BUS_KINDS + WORLD_KINDS
-LASTING_KINDS: tuple[str, ...] = ("silent", "overload", "overheat") + WORLD_KINDS  # no duration_s
+BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "voltage", "silent", "no_grasp",
+                               "stall")
+HOST_KINDS: tuple[str, ...] = ("estop",)  # the operator's, not a device's: no DEVICE
+KINDS: tuple[str, ...] = BUS_KINDS + WORLD_KINDS + HOST_KINDS
+LASTING_KINDS: tuple[str, ...] = ("silent", "overload", "overheat", "voltage", "estop") + WORLD_KINDS  # no duration_s
 DEFAULT_DELAY_S = 0.03  # past the drivers' HIL timeout (wire + 2 x 1 ms latency + 20 ms margin)
-FLAG_FORM = "KIND:DEVICE@T_S[:DURATION_S]"
+FLAG_FORM = "KIND[:DEVICE]@T_S[:DURATION_S]"
 
 
 class FaultError(BackendError):
@@ -80,7 +82,10 @@ class FaultSpec:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise FaultError(f"fault {self.text()}: unknown kind {self.kind!r} (known: {', '.join(KINDS)})")
-        if not self.device:
+        if self.kind in HOST_KINDS:
+            if self.device:
+                raise FaultError(f"fault {self.text()}: {self.kind} names no device (write {self.kind}@{self.at_s:g})")
+        elif not self.device:
             raise FaultError(f"fault {self.text()}: no device")
         if not (math.isfinite(self.at_s) and self.at_s >= 0):
             raise FaultError(f"fault {self.text()}: start time must be a number >= 0 s, got {self.at_s!r}")
@@ -116,14 +121,15 @@ class FaultSpec:
 
     def text(self) -> str:
         """The flag form, ``KIND:DEVICE@T[:DURATION]``."""
-        return f"{self.kind}:{self.device}@{self.at_s:g}" + (f":{self.duration_s:g}" if self.duration_s else "")
+        head = f"{self.kind}:{self.device}" if self.device else self.kind
+        return f"{head}@{self.at_s:g}" + (f":{self.duration_s:g}" if self.duration_s else "")
 
 
 def parse_fault(text: str) -> FaultSpec:
     """``KIND:DEVICE@T_S[:DURATION_S]`` -> FaultSpec; FaultError naming the flag when malformed."""
     try:
         head, when = text.split("@", 1)
-        kind, device = head.split(":", 1)
+        kind, _, device = head.partition(":")
         parts = when.split(":")
         if len(parts) > 2:
             raise ValueError

@@ -17,16 +17,18 @@ if TYPE_CHECKING:  # pragma: no cover
 # the kinds as sim.faults has them (WORLD_KINDS, BUS_KINDS), written out: importing `sim` here would load
 # pybullet for every `astroclimb` command, --help included (a test keeps the two lists equal)
 WORLD_KINDS: tuple[str, ...] = ("detach", "detach-silent")
-BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "silent", "no_grasp", "stall")
+BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "voltage", "silent", "no_grasp",
+                               "stall")
+HOST_KINDS: tuple[str, ...] = ("estop",)
 
 
 def add_fault_args(p: argparse.ArgumentParser, *, world_only: bool = False) -> None:
-    """``--fault KIND:DEVICE@T_S[:DURATION_S]`` (repeatable) and ``--scenario FILE``; ``world_only``:
+    """``--fault KIND[:DEVICE]@T_S[:DURATION_S]`` (repeatable) and ``--scenario FILE``; ``world_only``:
     the help lists only the world's kinds (`sim`)."""
-    kinds = WORLD_KINDS if world_only else BUS_KINDS + WORLD_KINDS
+    kinds = WORLD_KINDS if world_only else BUS_KINDS + WORLD_KINDS + HOST_KINDS
     where = "the world: a LIMB (lf lh rh rf), no duration" if world_only else \
         "a joint, servo ID, limb (lf lh rh rf) or imu"
-    p.add_argument("--fault", action="append", default=[], metavar="KIND:DEVICE@T_S[:DURATION_S]",
+    p.add_argument("--fault", action="append", default=[], metavar="KIND[:DEVICE]@T_S[:DURATION_S]",
                    help=f"inject a fault (repeatable); kinds: {' '.join(kinds)}; device: {where}; "
                         "e.g. detach:rf@5.0")
     p.add_argument("--scenario", type=Path, default=None, help="TOML file of [[fault]] tables (kind, device, "

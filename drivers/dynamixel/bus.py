@@ -292,6 +292,15 @@ class DynamixelBus:
             raise CorruptReplyError(self.device(dev_id), f"{what}: got {len(pkt.data)} bytes")
         return pkt.data
 
+    def read_despite_alert(self, dev_id: int, address: int, size: int) -> bytes:
+        """A read that returns its data even when the status carries the alert bit (a servo with a
+        hardware error still answers reads: what its Shutdown mask is, for one); other errors raise."""
+        what = f"read {size} bytes at {address}"
+        pkt = self._transact(dev_id, proto.read(dev_id, address, size), size, what)
+        if pkt.error & 0x7F:
+            self.check(pkt, what, read_alert=False)
+        return pkt.data
+
     def read_int(self, dev_id: int, address: int, size: int, signed: bool = False) -> int:
         return int.from_bytes(self.read(dev_id, address, size), "little", signed=signed)
 

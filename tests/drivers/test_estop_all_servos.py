@@ -100,7 +100,8 @@ def test_torque_off_reaches_servos_with_a_voltage_alert_and_a_status_error():
     chain[3].set_hardware_error(0x01)  # input voltage: not in the default Shutdown mask, torque stays on
     chain[5].status_error = True
     faults = {f.device: f for f in hb.read().faults}
-    assert faults["servo id 3 (lf_knee) on dxlchain://memory"].fatal
+    voltage = faults["servo id 3 (lf_knee) on dxlchain://memory"]
+    assert voltage.kind == "voltage" and not voltage.fatal  # outside the Shutdown mask: a warning, torque on
     assert faults["servo id 5 (lh_pitch) on dxlchain://memory"].kind == "status"
     assert torqued(chain) == list(IDS)  # both servos still hold torque before the e-stop
     n0 = len(chain.log)

@@ -106,3 +106,19 @@ def test_sigint_holds_the_stance_with_torque_on_and_every_gripper_closed_on_the_
     if at == 75:  # the cancelled release had really begun: lh's servo (lf lh rh rf) was told to open
         assert watch.gripper_goal_closed[at] == [True, False, True, True]
     assert s["detachments"] == []
+
+
+def test_an_estop_reaches_the_servo_with_an_input_voltage_alert(dxl_cfg):
+    """`hil --fault voltage:lf_knee@1.0 --fault estop@3.0`: the voltage alert is outside the default
+    Shutdown mask (0x34), so lf_knee keeps its torque and keeps walking (a warning, not a fault); the
+    e-stop then turns torque off on every emulated servo, that one included (read from the emulator's
+    Torque Enable registers)."""
+    from controller.cli.hil_cmd import hil_walk
+    from tests.hil.conftest import walk_args
+
+    s = hil_walk(dxl_cfg, walk_args(faults=("voltage:lf_knee@1.0", "estop@3.0")), max_s=4.0)
+    assert s["final_phase"] == "estop" and s["hold_reason"] == "e-stop input"
+    assert s["hil"]["torque_on_at_end"] == []
+    (knee,) = [h for name, h in s["hil"]["devices_with_errors"].items() if "lf_knee" in name]
+    assert knee["hardware_error"] == 0x01 and not knee["fatal"]
+    assert [f["started_s"] for f in s["hil"]["faults_injected"]] == [1.0, 3.0]

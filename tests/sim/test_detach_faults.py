@@ -312,7 +312,7 @@ def test_detach_faults_parse_on_a_limb_and_take_no_duration():
         parse_fault("detach:rf@5:1")
     with pytest.raises(FaultError, match="applies to a limb"):
         parse_fault("detach:rf_knee@5")
-    with pytest.raises(FaultError, match=r"--fault 'detach:rf': expected KIND:DEVICE@T_S"):
+    with pytest.raises(FaultError, match=r"--fault 'detach:rf': expected KIND\[:DEVICE\]@T_S"):
         parse_fault("detach:rf")
     assert issubclass(FaultError, BackendError) and issubclass(FaultError, AstroclimbError)
 
@@ -383,6 +383,7 @@ def test_the_fault_flags_list_the_kinds_the_grammar_knows():
     from sim import faults
 
     assert fault_args.WORLD_KINDS == faults.WORLD_KINDS and fault_args.BUS_KINDS == faults.BUS_KINDS
+    assert fault_args.HOST_KINDS == faults.HOST_KINDS
 
 
 def test_sim_refuses_a_hil_fault_in_one_error_line_before_building_anything():
