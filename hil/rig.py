@@ -76,6 +76,8 @@ class RigServo(EmulatedServo):
         super().__init__(dev_id, MODELS[model_name], position_ticks=position_ticks,
                          return_delay_raw=return_delay_raw, dynamics=None)
         self.extra_delay_s = 0.0  # fault "delay"
+        self.missing = False  # fault "missed": stays silent for the first request of each read
+        self._missed_last = False  # ... and answers the retry that follows
         self.joint = -1
         self.gripper = -1
         self.name = f"id {dev_id}"
@@ -97,9 +99,22 @@ class RigChain(DynamixelChain):
 
     def _handle(self, pkt: Packet, out: bytearray) -> None:
         inst = pkt.instruction
+        silenced: list[RigServo] = []
         if inst in (Instruction.SYNC_READ, Instruction.FAST_SYNC_READ, Instruction.BULK_READ):
             self.rig.on_read(self.bus)
-        super()._handle(pkt, out)
+            asked = set(pkt.params[4:]) if inst != Instruction.BULK_READ else set(pkt.params[0::5])
+            for i in asked:
+                sv = self.servos.get(i)
+                if isinstance(sv, RigServo) and sv.missing and not sv.silent:
+                    sv._missed_last = not sv._missed_last  # miss one request, answer the next
+                    if sv._missed_last:
+                        sv.silent = True
+                        silenced.append(sv)
+        try:
+            super()._handle(pkt, out)
+        finally:
+            for sv in silenced:
+                sv.silent = False
         if inst == Instruction.SYNC_WRITE and len(pkt.params) >= 4 and \
                 struct.unpack_from("<H", pkt.params)[0] == GOAL_ADDRESS:
             self.rig.on_goals(self.bus)
@@ -114,6 +129,15 @@ class DxlLine(WireDevice):
         super().__init__(name, baud_bps, latency_s)
         self.chain = chain
         self._delay_s = max((s.return_delay_s for s in chain.servos.values()), default=0.0)
+        self.collisions = 0  # host packets that arrived while a servo was still answering (half duplex)
+        self._answer_end_s = 0.0
+
+    def feed(self, data: bytes, t_s: float) -> None:
+        if t_s < self._answer_end_s - 1e-9:
+            self.collisions += 1
+        super().feed(data, t_s)
+        if self.outbox:
+            self._answer_end_s = max(self._answer_end_s, self.outbox[-1][0] - self.latency_s)
 
     def respond(self, data: bytes) -> tuple[bytes, float]:
         chain = self.chain
@@ -312,7 +336,7 @@ class Rig:
         if isinstance(obj, RigServo):
             return obj.name
         if isinstance(obj, RigActuator):
-            if f.kind in ("delay", "crc"):
+            if f.kind in ("delay", "crc", "missed", "voltage"):
                 raise HilError(f"fault {f.text()}: {f.kind} applies to a Dynamixel servo, "
                                f"{f.device} is an MIT actuator on CAN")
             return f"CAN id {obj.can_id} ({self.joint_names[obj.joint]})"
@@ -560,6 +584,9 @@ class Rig:
                 obj.corrupt_crc = on
             elif kind == "delay":
                 obj.extra_delay_s = spec.delay_s if on else 0.0
+            elif kind == "missed":
+                obj.missing = on
+                obj._missed_last = False
             elif kind in HW_ERRORS and on:
                 obj.set_hardware_error(obj.hardware_error | HW_ERRORS[kind])
                 if kind == "overheat":
@@ -589,6 +616,7 @@ class Rig:
                 "step_wall_max_s": float(wall.max()), "lines": lines,
                 "limits": self.limits.as_dict(), "faults_injected": [f.as_dict() for f in self.faults],
                 "torque_on_at_end": self.torque_on(),
+                "collisions": int(sum(line.collisions for line in self.lines.values())),
                 "ports": self.ports()}
 
 

@@ -49,8 +49,8 @@ from controller.backend import BackendError
 from controller.robot.describe import LIMBS
 
 WORLD_KINDS: tuple[str, ...] = ("detach", "detach-silent")
-BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "voltage", "silent", "no_grasp",
-                               "stall")
+BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "voltage", "silent", "missed",
+                               "no_grasp", "stall")
 HOST_KINDS: tuple[str, ...] = ("estop",)  # the operator's, not a device's: no DEVICE
 KINDS: tuple[str, ...] = BUS_KINDS + WORLD_KINDS + HOST_KINDS
 LASTING_KINDS: tuple[str, ...] = ("silent", "overload", "overheat", "voltage", "estop") + WORLD_KINDS  # no duration_s

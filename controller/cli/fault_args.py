@@ -17,8 +17,8 @@ if TYPE_CHECKING:  # pragma: no cover
 # the kinds as sim.faults has them (WORLD_KINDS, BUS_KINDS), written out: importing `sim` here would load
 # pybullet for every `astroclimb` command, --help included (a test keeps the two lists equal)
 WORLD_KINDS: tuple[str, ...] = ("detach", "detach-silent")
-BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "voltage", "silent", "no_grasp",
-                               "stall")
+BUS_KINDS: tuple[str, ...] = ("drop", "delay", "crc", "overload", "overheat", "voltage", "silent", "missed",
+                               "no_grasp", "stall")
 HOST_KINDS: tuple[str, ...] = ("estop",)
 
 
