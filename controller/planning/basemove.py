@@ -16,14 +16,10 @@ import math
 import numpy as np
 
 from controller.errors import PlanningError
-from controller.planning.geometry import quat_to_rot
+from controller.planning.geometry import quat_to_rot, quintic_blend
 from controller.planning.stance import BasePose, interpolate_pose
 from controller.planning.step import StanceState, StepPlan, Trajectory
 from controller.robot.model import RobotModel
-
-
-def _quintic(tau: np.ndarray) -> np.ndarray:
-    return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
 
 
 def refit_base_move(model: RobotModel, plan: StepPlan, feet_base_m: np.ndarray, *, margin_rad: float,
@@ -46,7 +42,7 @@ def refit_base_move(model: RobotModel, plan: StepPlan, feet_base_m: np.ndarray, 
     tau = np.linspace(0.0, 1.0, k + 1)
     a = BasePose(pos0, R0, quat0)
     b = BasePose(pos1, quat_to_rot(quat1), quat1)
-    pos, quat = interpolate_pose(a, b, _quintic(tau))
+    pos, quat = interpolate_pose(a, b, quintic_blend(tau))
     R = quat_to_rot(quat)
     joints = np.empty((k + 1, 12))
     for j, limb in enumerate(model.limbs):
@@ -56,13 +52,7 @@ def refit_base_move(model: RobotModel, plan: StepPlan, feet_base_m: np.ndarray, 
             bad = int(np.flatnonzero(~ok)[0])
             raise PlanningError(f"{limb}: the re-fitted base move leaves the joint limits at {tau[bad] * duration:.2f} s")
         joints[:, 3 * j:3 * j + 3] = ang
-    dt = duration / k
-    vel = np.gradient(joints, dt, axis=0)
-    vel[0] = vel[-1] = 0.0
-    acc = np.gradient(vel, dt, axis=0)
-    acc[0] = acc[-1] = 0.0
-    refit = Trajectory(dt_s=dt, joints_rad=joints, joint_vel_rad_s=vel, base_pos_m=pos, base_quat_xyzw=quat,
-                       joint_acc_rad_s2=acc)
+    refit = Trajectory.at_rest_ends(duration / k, joints, pos, quat)
     end = StanceState(base_pos_m=pos1.copy(), base_quat_xyzw=quat1.copy(), joints_rad=joints[-1].copy(),
                       feet_world_m=feet_world)
     return dataclasses.replace(plan, base_move=refit, end=end)

@@ -6,6 +6,12 @@ import numpy as np
 import pinocchio as pin
 
 
+def quintic_blend(tau):
+    """The quintic 0 -> 1 blend 10 t^3 - 15 t^4 + 6 t^5 on [0, 1] (a scalar or an array): zero velocity and
+    acceleration at both ends, so a motion timed by it starts and stops without a jerk step."""
+    return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
+
+
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from unit quaternions (..., 4) in (x, y, z, w) order."""
     q = np.asarray(q, dtype=float)

@@ -23,7 +23,7 @@ from controller.planning.baseline import baseline_swing
 from controller.planning.bezier import SwingCurve
 from controller.planning import foothold
 from controller.planning.foothold import resting_height_m, rest_field_m
-from controller.planning.geometry import quat_to_rot
+from controller.planning.geometry import quat_to_rot, quintic_blend
 from controller.planning import figures_kernel, ik_kernel, limbs_kernel, lrst_kernel, md_kernel, qp_kernel
 from controller.planning.limbs import RobotTerms
 from controller.planning.lrst import GroundProfile, LrstWeights, SwingProblem, chord_height, optimize_swing
@@ -113,10 +113,6 @@ def initial_stance(model: RobotModel, terrain: Terrain, params: PlannerParams, f
     except Exception as exc:  # KinematicsError: name it as a planning failure
         raise PlanningError(f"initial stance is not reachable: {exc}") from exc
     return stance_from_joints(model, joints, pose.pos_m, pose.quat_xyzw)
-
-
-def _quintic(tau: np.ndarray) -> np.ndarray:
-    return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
 
 
 def _rates(x: np.ndarray, dt_s: float) -> np.ndarray:
@@ -238,7 +234,7 @@ class _PlannerBase(ABC):
         k_bm = max(2, int(math.ceil(p.base_move_s / bm_dt - 1e-9)))
         bm_dt = p.base_move_s / k_bm
         tau = np.arange(k_bm + 1) / k_bm
-        bm_pos, bm_quat = interpolate_pose(post, target, _quintic(tau))
+        bm_pos, bm_quat = interpolate_pose(post, target, quintic_blend(tau))
         bm_joints = self._ik_all(bm_pos, bm_quat, new_feet, None, "the base move")
         bm_joints[-1] = end_joints
 

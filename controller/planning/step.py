@@ -35,6 +35,18 @@ class Trajectory:
     base_quat_xyzw: np.ndarray  # (K, 4)
     joint_acc_rad_s2: np.ndarray | None = None  # (K, 12); None: differenced from the velocities
 
+    @classmethod
+    def at_rest_ends(cls, dt_s: float, joints_rad: np.ndarray, base_pos_m: np.ndarray,
+                     base_quat_xyzw: np.ndarray) -> "Trajectory":
+        """Joint samples every ``dt_s`` with their rates and accelerations by central differences, at rest
+        at both ends (a move that starts and stops still: a re-fitted base move, a foot's way back)."""
+        vel = np.gradient(joints_rad, dt_s, axis=0)
+        vel[0] = vel[-1] = 0.0
+        acc = np.gradient(vel, dt_s, axis=0)
+        acc[0] = acc[-1] = 0.0
+        return cls(dt_s=dt_s, joints_rad=joints_rad, joint_vel_rad_s=vel, base_pos_m=base_pos_m,
+                   base_quat_xyzw=base_quat_xyzw, joint_acc_rad_s2=acc)
+
     @property
     def duration_s(self) -> float:
         return (len(self.joints_rad) - 1) * self.dt_s

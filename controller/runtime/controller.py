@@ -391,24 +391,21 @@ class Controller:
         return self._descent_joints
 
     def _foot_loaded(self, i: int) -> bool:
-        """Whether limb ``i``'s servos push its foot against something (|F| > probe_contact_n)."""
-        effort = self._effort
-        if effort is None or not np.all(np.isfinite(effort)):
+        """Whether limb ``i``'s servos push its foot against something (|F| > probe_contact_n), from this
+        cycle's hold estimate (F = J^-T tau of the measured efforts)."""
+        if self._effort is None or self.grip is None:
             return True  # unknown: assume the worst and do not press further
-        q = self.model.configuration(self._measured)
-        J = self.model.dynamics(q).J_m[i]
-        try:
-            force = np.linalg.solve(J.T, effort[3 * i:3 * i + 3])
-        except np.linalg.LinAlgError:
-            return True
-        return bool(np.linalg.norm(force) > self.p.probe_contact_n)
+        f = self.grip.force_raw_n[i]
+        if not np.all(np.isfinite(f)):
+            return True  # a singular limb or bad efforts: no estimate
+        return float(f @ f) > self.p.probe_contact_n ** 2
 
     def _base_move_ready(self, state: RobotState) -> bool:
         """GRASP: once the foot holds, fit the base move to the feet as measured (in the worker, off the
         deadline); the base move may start when that fit is back."""
         if self.model is None or self.plan is None:
             return True
-        if self.grip is not None and (self.grip.suspect or self.check.judging):
+        if self.grip is not None and (self.grip.any_suspect or self.check.judging):
             return False  # a quiet support is checked before the base moves on it
         if self._refit is not None:
             return True
@@ -521,14 +518,14 @@ class Controller:
                 self._check_done(t, phase)
         elif phase not in TERMINAL and phase is not Phase.RECOVER:
             li = self.machine.limb_index
-            if g.suspect and phase is Phase.SWING and not self._swing_checked:
+            if g.any_suspect and phase is Phase.SWING and not self._swing_checked:
                 # a support went quiet mid-swing: check the supports at once, while the swing goes on
                 # (pausing it there would leave the robot on two feet if the hold is gone: a hinge it
                 # turns about). Every support is drawn (a balanced pattern: each hold resists fully)
                 self._swing_checked = True
                 feet = [i for i in range(len(g.limbs)) if g.supporting[i] and g.status[i] is not HoldStatus.LOST]
                 self._start_check(state, feet, "suspect", centre=feet)
-            elif g.suspect and phase is Phase.GRASP and state.grippers[li] is GripperState.HOLDING:
+            elif g.any_suspect and phase is Phase.GRASP and state.grippers[li] is GripperState.HOLDING:
                 # a support went quiet mid-swing: pausing the swing there would leave the robot on two
                 # feet, a hinge it turns about; the swing lands first, then every hold is drawn at once
                 # (the pattern stays balanced, each hold resists fully) before the base moves

@@ -29,7 +29,8 @@ import numpy as np
 
 from controller.backend import GripperState
 from controller.runtime.grip_kernel import foot_forces
-from controller.runtime.monitor import Reaction, _grade
+from controller.planning.geometry import quintic_blend
+from controller.runtime.monitor import Reaction, grade
 
 _NOT_HELD = (GripperState.EMPTY, GripperState.FAULT, GripperState.OPEN, GripperState.OPENING)
 
@@ -146,8 +147,9 @@ class HoldEstimator:
         return [i for i, s in enumerate(self.status) if s is HoldStatus.LOST]
 
     @property
-    def suspect(self) -> list[int]:
-        return [i for i, s in enumerate(self.status) if s is HoldStatus.SUSPECT]
+    def any_suspect(self) -> bool:
+        """A supporting foot awaits its hold check (asked every cycle: no list is built)."""
+        return HoldStatus.SUSPECT in self.status
 
     # ------------------------------------------------------------------ the cycle
     def update(self, t_s: float, joint_pos_rad: np.ndarray, joint_effort_nm: np.ndarray,
@@ -240,7 +242,7 @@ class HoldEstimator:
         if not self.p.guard:
             return
         warn, slow, stop = self._thresholds
-        raw = _grade(pull, warn, slow, stop)
+        raw = grade(pull, warn, slow, stop)
         if raw >= self.level:
             if raw > self.level:
                 self._set(t_s, raw, limb, pull)
@@ -360,6 +362,5 @@ class HoldCheck:
 
 
 def _smooth(x: float) -> float:
-    """Quintic smoothstep on [0, 1]: no velocity or acceleration step at either end."""
-    x = min(max(x, 0.0), 1.0)
-    return x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
+    """The quintic blend of ``x`` clipped to [0, 1]: no velocity or acceleration step at either end."""
+    return quintic_blend(min(max(x, 0.0), 1.0))

@@ -102,8 +102,8 @@ class ReactionMonitor:
         self.lin_acc_m_s2 = math.sqrt(float(self._lin @ self._lin))
         self.ang_acc_rad_s2 = math.sqrt(float(self._ang_acc @ self._ang_acc))
         lim = self.limits
-        raw = max(_grade(self.lin_acc_m_s2, lim.lin_warn_m_s2, lim.lin_slow_m_s2, lim.lin_stop_m_s2),
-                  _grade(self.ang_acc_rad_s2, lim.ang_warn_rad_s2, lim.ang_slow_rad_s2, lim.ang_stop_rad_s2))
+        raw = max(grade(self.lin_acc_m_s2, lim.lin_warn_m_s2, lim.lin_slow_m_s2, lim.lin_stop_m_s2),
+                  grade(self.ang_acc_rad_s2, lim.ang_warn_rad_s2, lim.ang_slow_rad_s2, lim.ang_stop_rad_s2))
         self._raw_level = raw
         if raw >= self.level:
             if raw > self.level:
@@ -119,7 +119,9 @@ class ReactionMonitor:
         self.events.append(MonitorEvent(t_s, level, self.lin_acc_m_s2, self.ang_acc_rad_s2))
 
 
-def _grade(value: float, warn: float, slow: float, stop: float) -> Reaction:
+def grade(value: float, warn: float, slow: float, stop: float) -> Reaction:
+    """The level ``value`` reaches against increasing warn, slow and stop thresholds (the IMU monitor's
+    and the hold-force guard's rule)."""
     if value >= stop:
         return Reaction.STOP
     if value >= slow:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import GripperCommand, GripperState
+from controller.planning.geometry import quintic_blend
 from controller.planning.step import Trajectory
 from controller.robot.model import RobotModel
 from controller.runtime.grip import GripParams
@@ -132,7 +133,7 @@ class Recovery:
         duration = self.p.recover_s if depth_m == 0.0 else max(0.3, 0.3 * self.p.recover_s)
         k = max(4, int(round(duration / 0.02)))
         s = np.linspace(0.0, 1.0, k + 1)
-        blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        blend = quintic_blend(s)
         lift = self.p.recover_lift_m if depth_m == 0.0 else 0.0
         bump = 16.0 * (s * (1.0 - s)) ** 2  # 1 half-way, flat at both ends
         pts = start + np.outer(blend, goal - start) + np.outer(lift * bump, n)
@@ -141,15 +142,9 @@ class Recovery:
             return f"{limb}: its foothold is out of reach from where the robot stands"
         joints = np.repeat(joints_rad[None, :], k + 1, axis=0)
         joints[:, sl] = ang
-        dt = duration / k
-        vel = np.gradient(joints, dt, axis=0)
-        vel[0] = vel[-1] = 0.0
-        acc = np.gradient(vel, dt, axis=0)
-        acc[0] = acc[-1] = 0.0
-        zero3 = np.zeros((k + 1, 3))
-        quat = np.tile([0.0, 0.0, 0.0, 1.0], (k + 1, 1))
-        self._path = Trajectory(dt_s=dt, joints_rad=joints, joint_vel_rad_s=vel, base_pos_m=zero3,
-                                base_quat_xyzw=quat, joint_acc_rad_s2=acc)
+        # the base does not move while a foot recovers (its pose here is the base frame's own)
+        self._path = Trajectory.at_rest_ends(duration / k, joints, np.zeros((k + 1, 3)),
+                                             np.tile([0.0, 0.0, 0.0, 1.0], (k + 1, 1)))
         return ""
 
     CONTACT_N = 0.1  # a foot pressing on the rock this much harder than when it set off has reached it

@@ -70,39 +70,16 @@ def _reply(gyro=(0, 0, 0), quat=(1 << 14, 0, 0, 0), lin=(0, 0, 0)) -> bytes:
     return bytes((0xBB, 26)) + struct.pack("<13h", *gyro, 0, 0, 0, *quat, *lin)
 
 
-class _Wire:
-    """A port whose bytes the test writes: what the sensor sent, noise included."""
-
-    def __init__(self) -> None:
-        self.rx = bytearray()
-        self.port = "wire"
-
-    def write(self, data: bytes) -> int:
-        return len(data)
-
-    def read(self, n: int = 1) -> bytes:
-        out = bytes(self.rx[:n])
-        del self.rx[:n]
-        return out
-
-    @property
-    def in_waiting(self) -> int:
-        return len(self.rx)
-
-    def reset_input_buffer(self) -> None:
-        self.rx.clear()
-
-
 def test_a_noise_byte_inside_a_reply_is_refused_not_read_as_a_shifted_sample():
-    wire = _Wire()
-    b = Bno055(wire, sleep=lambda s: None)
-    b._port = wire
+    dev = FakeBno055()
+    b = imu(dev).open()
+    dev.silent = True  # from here the test puts on the line what the sensor sent, noise included
     assert b.poll() is None  # the request goes out
     good = _reply(gyro=(16, 0, 0), lin=(100, 0, 0))
-    wire.rx += good[:9] + b"\x5a" + good[9:]  # one byte of line noise inside the gyro/euler fields
+    dev._rx += good[:9] + b"\x5a" + good[9:]  # one byte of line noise inside the gyro/euler fields
     assert b.poll() is None
     assert b.latest is None and b.errors == 1 and "shifted or garbled" in b.last_error
-    wire.rx += good  # the next reply is whole
+    dev._rx += good  # the next reply is whole
     r = b.poll()
     assert r is not None and math.isclose(r.linear_acc_m_s2[0], 1.0)
 
