@@ -38,6 +38,7 @@ _COLUMNS: dict[str, tuple[int, ...]] = {
     "feet_m": (4, 3), "hold_force_n": (4, 3), "hold_peak_n": (4,), "contact_force_n": (4, 3),
     "body_contact_force_n": (3,), "attached": (4,), "gia_margin_m_s2": (), "max_hold_force_n": (),
     "distance_walked_m": (), "path_length_m": (),
+    "detachments": (4,), "detach_force_n": (4,), "detach_injected": (4,),
 }
 _SIZES = {k: int(np.prod(s)) for k, s in _COLUMNS.items()}
 _WIDTH = sum(_SIZES.values())  # floats per sample
@@ -68,6 +69,9 @@ class TruthSample:
     # the force that broke a grasp
     distance_walked_m: float  # horizontal distance of the base from where it spawned
     path_length_m: float  # horizontal path length of the base so far
+    detachments: np.ndarray  # (4,) grasps each foot has lost so far (broken or injected; a release is not one)
+    detach_force_n: np.ndarray  # (4,) |hold force| at each foot's latest detachment
+    detach_injected: np.ndarray  # (4,) 1.0 where that detachment was an injected fault, 0.0 the pull
 
 
 @dataclass(frozen=True)
@@ -123,6 +127,8 @@ class GroundTruth:
         self._last_com_vel = com_vel
         self._latest: TruthSample | None = None
         self._latest_n = -1
+        self._det_seen = 0  # world.detachments already counted in _det
+        self._det = [0.0] * 12  # per foot: count, then latest |force|, then injected (the row's last columns)
         self._sample([0.0, 0.0, 0.0], com, com_vel, world._take_peak_l())
 
     @property
@@ -187,6 +193,16 @@ class GroundTruth:
             row += f
         row += [1.0 if h else 0.0 for h in held]
         row += [0.0, max(peak), math.sqrt(dx * dx + dy * dy), self._path]
+        events = world.detachments
+        if len(events) != self._det_seen:  # rare: counted here so that a sample says release from loss
+            det, limbs = self._det, world.limbs
+            for e in events[self._det_seen:]:
+                i = limbs.index(e.limb)
+                det[i] += 1.0
+                det[4 + i] = e.magnitude_n
+                det[8 + i] = 1.0 if e.cause == "injected" else 0.0
+            self._det_seen = len(events)
+        row += self._det
         if self._n == len(self._rows):
             self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
         r = self._rows[self._n]

@@ -88,7 +88,8 @@ def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loo
 def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], TruthReading | None]:
     """A truth provider reading ``ground_truth.latest`` (a sim TruthSample), by attribute, without importing sim.
 
-    Foot force = gripper hold force + ground contact force; momentum rate = M |a_com|.
+    Foot force = gripper hold force + ground contact force; momentum rate = M |a_com|. The sample's
+    per-foot detachment counts let the recording tell a broken or injected grasp from a planned release.
     """
 
     def provide() -> TruthReading | None:
@@ -97,7 +98,8 @@ def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], T
             return None
         return TruthReading(s.base_pos_m, s.base_quat_xyzw, s.feet_m, s.hold_force_n + s.contact_force_n,
                             s.attached, s.gia_margin_m_s2, s.max_hold_force_n,
-                            mass_kg * float(np.linalg.norm(s.com_acc_m_s2)))
+                            mass_kg * float(np.linalg.norm(s.com_acc_m_s2)), s.hold_peak_n, s.detachments,
+                            s.detach_force_n, s.detach_injected)
 
     return provide
 

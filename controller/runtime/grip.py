@@ -92,6 +92,7 @@ class GripLoss:
     limb: str
     phase: str
     cause: str
+    pull_n: float = math.nan  # the estimated pull on the foot when it was judged lost
 
 
 class HoldEstimator:
@@ -225,7 +226,7 @@ class HoldEstimator:
         if self.status[i] is HoldStatus.LOST:
             return
         self._set_status(i, HoldStatus.LOST, cause)
-        loss = GripLoss(t_s, self.limbs[i], phase, cause)
+        loss = GripLoss(t_s, self.limbs[i], phase, cause, float(self.pull_n[i]))
         self.losses.append(loss)
         self.new_losses.append(loss)
 

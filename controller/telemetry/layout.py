@@ -42,7 +42,11 @@ MAX_FORCE = 76
 MOMENTUM_RATE = 77
 HOLD_PULL = slice(78, 82)  # the controller's estimated pull on each foot's gripper (N; NaN: no estimate)
 HOLD_STATUS = slice(82, 86)  # what the controller believes of each foot (HOLD_STATUS_BY_CODE)
-WIDTH = 86
+HOLD_TRUTH = slice(86, 90)  # the world's largest |hold force| on each foot over the period (N; truth only)
+DETACHED = slice(90, 94)  # the world's detachments of each foot so far (a count: released feet not included)
+DETACH_FORCE = slice(94, 98)  # |hold force| that broke each foot's latest detachment (N)
+DETACH_INJECTED = slice(98, 102)  # 1: each foot's latest detachment was an injected fault, 0: the pull
+WIDTH = 102
 
 GRIPPER_CODES: dict[GripperState, int] = {g: i for i, g in enumerate(GripperState)}
 GRIPPER_BY_CODE: tuple[GripperState, ...] = tuple(GripperState)
@@ -65,7 +69,11 @@ class TruthReading:
 
     ``foot_force_n`` is the force the terrain (grip and contact) exerts on each foot, drawn as arrows;
     ``max_hold_force_n`` is the largest gripper hold force, compared with the holding limit;
-    ``momentum_rate_n`` is |dP/dt| = M |a_com| of the whole robot.
+    ``momentum_rate_n`` is |dP/dt| = M |a_com| of the whole robot. ``hold_force_n`` is each foot's
+    largest |hold force| over the period; ``detachments`` counts, per foot, the grasps the world lost
+    (broken by the pull or injected), never a planned release: a foot whose ``attached`` goes false
+    without its count rising was let go on purpose. ``detach_force_n`` and ``detach_injected`` describe
+    each foot's latest detachment.
     """
 
     base_pos_m: np.ndarray  # (3,)
@@ -76,6 +84,10 @@ class TruthReading:
     gia_margin_m_s2: float
     max_hold_force_n: float
     momentum_rate_n: float
+    hold_force_n: np.ndarray | None = None  # (4,)
+    detachments: np.ndarray | None = None  # (4,) counts
+    detach_force_n: np.ndarray | None = None  # (4,)
+    detach_injected: np.ndarray | None = None  # (4,) 1.0 / 0.0
 
 
 TruthProvider = Callable[[], "TruthReading | None"]

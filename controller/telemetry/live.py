@@ -295,6 +295,16 @@ class Telemetry:
                     row[L.GIA_MARGIN] = tr.gia_margin_m_s2
                     row[L.MAX_FORCE] = tr.max_hold_force_n
                     row[L.MOMENTUM_RATE] = tr.momentum_rate_n
+                    if tr.hold_force_n is not None:
+                        row[L.HOLD_TRUTH] = tr.hold_force_n
+                    else:
+                        row[L.HOLD_TRUTH] = np.nan
+                    if tr.detachments is not None:
+                        row[L.DETACHED] = tr.detachments
+                        row[L.DETACH_FORCE] = tr.detach_force_n
+                        row[L.DETACH_INJECTED] = tr.detach_injected
+                    else:  # a truth that cannot tell a release from a detachment: every letting go counts
+                        row[L.DETACHED] = np.nan
                 else:
                     row[L.TRUTH_VALID] = 0.0
                 self.ring.commit()

@@ -54,6 +54,8 @@ class RerunLogger:
         self._prev_t = np.nan  # carries across batches
         self._prev_k3 = -1
         self._prev_attached: np.ndarray | None = None
+        self._prev_detached: np.ndarray | None = None
+        self._prev_state: dict[str, float] = {}  # per state entity: the last row's code
         self.rows_logged = 0
 
     # ------------------------------------------------------------------ static scene
@@ -80,7 +82,22 @@ class RerunLogger:
                                                      colors=_SIG_COLORS), static=True)
         rec.log("contact/max_force_n", rr.SeriesLines(names=["max hold force", f"holding limit {th.holding_limit_n:g} N"],
                                                       colors=[[255, 140, 40], [230, 40, 40]]), static=True)
-        rec.log("stability/gia_margin_m_s2", rr.SeriesLines(names=["GIA margin"]), static=True)
+        rec.log("hold/limit_n", rr.SeriesLines(names=[f"holding limit {th.holding_limit_n:g} N"], colors=[[230, 40, 40]],
+                                               widths=[2.0]), static=True)
+        for limb in self.limbs:
+            color = FOOT_COLORS.get(limb, [200, 200, 200])
+            rec.log(f"hold/world_n/{limb}", rr.SeriesLines(names=[f"{limb} hold (world)"], colors=[color], widths=[2.0]),
+                    static=True)
+            rec.log(f"grip/pull_n/{limb}", rr.SeriesLines(names=[f"{limb} pull (controller's estimate)"],
+                                                          colors=[_lighter(color)], widths=[1.0]), static=True)
+            rec.log(f"grip/state/{limb}", rr.StateConfiguration(
+                values=[h.value for h in HoldStatus], colors=np.array([_HOLD_STATE_COLORS[h] for h in HoldStatus], dtype=np.uint32)),
+                    static=True)
+        rec.log("gait/state", rr.StateConfiguration(values=[p.value for p in Phase],
+                                                    colors=np.array([_PHASE_COLORS.get(p, 0x9E9E9EFF) for p in Phase], dtype=np.uint32)),
+                static=True)
+        rec.log("stability/gia_margin_m_s2", rr.SeriesLines(names=["GIA margin", "0: tipping"],
+                                                            colors=[[60, 160, 255], [230, 40, 40]]), static=True)
         rec.log("momentum/rate_n", rr.SeriesLines(names=["|dP/dt| measured"]), static=True)
         rec.log("momentum/planned_peak", rr.SeriesPoints(names=["planned max |dL/dt| lin (N)", "planned max |dL/dt| ang (N m)"],
                                                          markers=["circle", "diamond"]), static=True)
@@ -119,14 +136,16 @@ class RerunLogger:
         send("imu/ang_acc_rad_s2", idx, scal(scalars=np.column_stack([rows[:, L.MON_ANG], np.tile(th.ang_rad_s2, (n, 1))])))
         send("monitor/level", idx, scal(scalars=rows[:, L.MON_LEVEL]))
         send("gait/phase", idx, scal(scalars=rows[:, L.PHASE]))
+        send("hold/limit_n", idx, scal(scalars=np.full(n, th.holding_limit_n)))
+        self._log_states("gait/state", rows[:, L.PHASE], t, ticks, L.PHASE_BY_CODE)
         pull, status = rows[:, L.HOLD_PULL], rows[:, L.HOLD_STATUS]
         est = np.isfinite(status).all(axis=1)
         if est.any():  # the controller's own view of each foot: on the robot as in sim and hil
             gidx = [rr.TimeColumn("sim_time", duration=t[est]), rr.TimeColumn("tick", sequence=ticks[est])]
-            limit = np.full(int(est.sum()), th.holding_limit_n)
             for i, limb in enumerate(self.limbs):
-                send(f"grip/pull_n/{limb}", gidx, scal(scalars=np.column_stack([pull[est, i], limit])))
+                send(f"grip/pull_n/{limb}", gidx, scal(scalars=pull[est, i]))
                 send(f"grip/status/{limb}", gidx, scal(scalars=status[est, i]))
+                self._log_states(f"grip/state/{limb}", status[est, i], t[est], ticks[est], L.HOLD_STATUS_BY_CODE)
         prev_t = np.concatenate([[self._prev_t], t[:-1]])  # timing in row k is cycle k-1's
         has_prev = np.isfinite(prev_t) & (ticks > 0)
         if has_prev.any():
@@ -141,8 +160,13 @@ class RerunLogger:
             tr = rows[truth]
             send("contact/max_force_n", tidx,
                  scal(scalars=np.column_stack([tr[:, L.MAX_FORCE], np.full(len(tr), th.holding_limit_n)])))
-            send("stability/gia_margin_m_s2", tidx, scal(scalars=tr[:, L.GIA_MARGIN]))
+            send("stability/gia_margin_m_s2", tidx, scal(scalars=np.column_stack([tr[:, L.GIA_MARGIN],
+                                                                                   np.zeros(len(tr))])))
             send("momentum/rate_n", tidx, scal(scalars=tr[:, L.MOMENTUM_RATE]))
+            hold = tr[:, L.HOLD_TRUTH]
+            if np.isfinite(hold).any():
+                for i, limb in enumerate(self.limbs):
+                    send(f"hold/world_n/{limb}", tidx, scal(scalars=hold[:, i]))
             self._log_detachments(tr)
 
         # plans change at event ticks: split the batch into segments with one plan each
@@ -253,25 +277,76 @@ class RerunLogger:
                  rr.Arrows3D.columns(origins=np.nan_to_num(feet[tv].reshape(-1, 3)), vectors=vec).partition([4] * m))
 
     def _log_detachments(self, tr: np.ndarray) -> None:
+        """The world's lost grasps (ERROR in ``log/faults``, a red marker) and the grippers let go on
+        purpose (INFO in ``log/gait``), from the truth rows ``tr``.
+
+        A foot whose ``attached`` goes false while its detachment count rises lost its grasp; one whose
+        count stays was released. A truth without counts (NaN) cannot tell them apart: then every
+        letting go is reported as a detachment, the safe side for an operator.
+        """
         import rerun as rr
 
         att = tr[:, L.ATTACHED] > 0.5
+        det = tr[:, L.DETACHED]
         prev = np.vstack([att[:1] if self._prev_attached is None else self._prev_attached[None], att[:-1]])
-        lost = prev & ~att
+        let_go = prev & ~att
+        if np.isfinite(det).all():
+            prev_det = np.vstack([det[:1] if self._prev_detached is None else self._prev_detached[None], det[:-1]])
+            broke = det > prev_det
+            self._prev_detached = det[-1].copy()
+        else:
+            broke = let_go
+            self._prev_detached = None
+        released = let_go & ~broke
         self._prev_attached = att[-1].copy()
-        if not lost.any():
-            return
-        rows_i, limbs_i = np.nonzero(lost)
         feet = tr[:, L.FEET].reshape(-1, 4, 3)
-        t = tr[rows_i, L.T_S]
-        ticks = tr[rows_i, L.TICK].astype(np.int64)
-        idx = [rr.TimeColumn("sim_time", duration=t), rr.TimeColumn("tick", sequence=ticks)]
-        self.rec.send_columns("world/detachments", idx,
-                              rr.Points3D.columns(positions=feet[rows_i, limbs_i], colors=np.tile([230, 30, 30], (len(t), 1)),
-                                                  radii=np.full(len(t), 0.025)))
-        texts = [f"DETACHMENT: {self.limbs[l]} lost its grasp (max hold force {tr[r, L.MAX_FORCE]:.3f} N)"
-                 for r, l in zip(rows_i, limbs_i)]
-        self.rec.send_columns("log/faults", idx, rr.TextLog.columns(text=texts, level=["ERROR"] * len(texts)))
+        if broke.any():
+            rows_i, limbs_i = np.nonzero(broke)
+            t = tr[rows_i, L.T_S]
+            ticks = tr[rows_i, L.TICK].astype(np.int64)
+            idx = [rr.TimeColumn("sim_time", duration=t), rr.TimeColumn("tick", sequence=ticks)]
+            self.rec.send_columns("world/detachments", idx,
+                                  rr.Points3D.columns(positions=feet[rows_i, limbs_i],
+                                                      colors=np.tile([230, 30, 30], (len(t), 1)),
+                                                      radii=np.full(len(t), 0.025)))
+            texts = [self._detachment_text(tr[r], l) for r, l in zip(rows_i, limbs_i)]
+            self.rec.send_columns("log/faults", idx, rr.TextLog.columns(text=texts, level=["ERROR"] * len(texts)))
+        if released.any():
+            rows_i, limbs_i = np.nonzero(released)
+            idx = [rr.TimeColumn("sim_time", duration=tr[rows_i, L.T_S]),
+                   rr.TimeColumn("tick", sequence=tr[rows_i, L.TICK].astype(np.int64))]
+            texts = [f"{self.limbs[l]} released its grasp ({_phase_of(tr[r])})" for r, l in zip(rows_i, limbs_i)]
+            self.rec.send_columns("log/gait", idx, rr.TextLog.columns(text=texts, level=["INFO"] * len(texts)))
+
+    def _detachment_text(self, row: np.ndarray, limb: int) -> str:
+        name = self.limbs[limb]
+        force = row[L.DETACH_FORCE][limb] if np.isfinite(row[L.DETACH_FORCE][limb]) else row[L.HOLD_TRUTH][limb]
+        if not np.isfinite(force):
+            force = row[L.MAX_FORCE]
+        if row[L.DETACH_INJECTED][limb] > 0.5:
+            why = f"injected fault (the hold carried {force:.3f} N)"
+        else:
+            why = f"pulled off at {force:.3f} N (holding limit {self.th.holding_limit_n:g} N)"
+        return f"DETACHMENT: {name} lost its grasp in {_phase_of(row)}: {why}"
+
+    def _log_states(self, entity: str, codes: np.ndarray, t: np.ndarray, ticks: np.ndarray,
+                    by_code: tuple) -> None:
+        """A ``StateChange`` where ``codes`` (one per row, carried across batches) changes value."""
+        import rerun as rr
+
+        ok = np.isfinite(codes)
+        if not ok.any():
+            return
+        codes, t, ticks = codes[ok], t[ok], ticks[ok]
+        prev = np.concatenate([[self._prev_state.get(entity, np.nan)], codes[:-1]])
+        change = codes != prev
+        self._prev_state[entity] = float(codes[-1])
+        if not change.any():
+            return
+        names = [by_code[int(c)].value if 0 <= int(c) < len(by_code) else "?" for c in codes[change]]
+        self.rec.send_columns(entity, [rr.TimeColumn("sim_time", duration=t[change]),
+                                       rr.TimeColumn("tick", sequence=ticks[change])],
+                              rr.StateChange.columns(state=names))
 
     def _log_plan(self, e: Event) -> None:
         import rerun as rr
@@ -317,6 +392,27 @@ class RerunLogger:
 
 
 _SIG_COLORS = [[60, 160, 255], [240, 200, 40], [250, 130, 30], [230, 40, 40]]
+FOOT_COLORS: dict[str, list[int]] = {"lf": [60, 160, 255], "lh": [60, 200, 110], "rh": [250, 150, 40],
+                                      "rf": [190, 100, 230]}
+_PHASE_COLORS = {Phase.INIT: 0x9E9E9EFF, Phase.WAIT: 0xBDBDBDFF, Phase.RELEASE: 0xFFD54FFF,
+                 Phase.SWING: 0x42A5F5FF, Phase.GRASP: 0xFFA726FF, Phase.BASE_MOVE: 0x66BB6AFF,
+                 Phase.RECOVER: 0xAB47BCFF, Phase.HOLD: 0xFF7043FF, Phase.FAULT: 0xE53935FF,
+                 Phase.ESTOP: 0xB71C1CFF, Phase.DONE: 0x26A69AFF}
+_HOLD_STATE_COLORS = {HoldStatus.FREE: 0xFFD54FFF, HoldStatus.HOLDING: 0x43A047FF, HoldStatus.SUSPECT: 0xFB8C00FF,
+                      HoldStatus.LOST: 0xE53935FF}
+
+
+def _lighter(rgb: list[int]) -> list[int]:
+    return [min(255, int(c + (255 - c) * 0.45)) for c in rgb]
+
+
+def _phase_of(row: np.ndarray) -> str:
+    """"swing, step 2" for a row (the gait phase and step the controller was in)."""
+    code = row[L.PHASE]
+    if not np.isfinite(code) or not 0 <= int(code) < len(L.PHASE_BY_CODE):
+        return "unknown phase"
+    step = row[L.STEP]
+    return L.PHASE_BY_CODE[int(code)].value + (f", step {int(step)}" if np.isfinite(step) else "")
 
 
 def _describe(e: Event) -> tuple[str, str, str]:
@@ -337,7 +433,9 @@ def _describe(e: Event) -> tuple[str, str, str]:
         level = {"NORMAL": "INFO", "WARN": "WARN"}.get(name, "ERROR" if name == "STOP" else "WARN")
         return "log/grip", f"hold-force guard {name}: {p.limb} pulled {p.pull_n:.3f} N", level
     if e.kind == "grip_loss":
-        return "log/grip", f"GRIP LOST: {p.limb} in {p.phase}: {p.cause}", "ERROR"
+        pull = getattr(p, "pull_n", float("nan"))
+        force = f", estimated pull {pull:.3f} N" if pull == pull else ""
+        return "log/grip", f"GRIP LOST: {p.limb} in {p.phase}: {p.cause}{force}", "ERROR"
     if e.kind == "recovery":
         if p.ok:
             return "log/grip", f"recovered: {p.limb} holds again ({p.attempts} close(s))", "INFO"

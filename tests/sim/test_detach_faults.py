@@ -285,6 +285,26 @@ def test_the_bus_faults_are_refused_by_sim_as_hil_faults(flat, flag):
         w.close()
 
 
+def test_a_truth_sample_counts_each_foots_lost_grasps_and_a_release_is_not_one(world):
+    """Whoever reads only the latest sample (the telemetry, in the loop's thread) can tell the rock
+    letting go from the gripper opening on purpose: ``attached`` goes false for both, the count only
+    for the loss."""
+    truth = GroundTruth(world)
+    world.command_gripper(LF, GripperCommand.OPEN)  # a planned release
+    _steps(world, 0.1)
+    truth.record()
+    s = truth.latest
+    assert s.attached.tolist() == [False, True, True, True]
+    assert s.detachments.tolist() == [0, 0, 0, 0]
+    world.detach(RF)
+    _steps(world, 0.01)
+    truth.record()
+    s = truth.latest
+    assert s.attached.tolist() == [False, True, True, False]
+    assert s.detachments.tolist() == [0, 0, 0, 1] and s.detach_injected.tolist() == [0, 0, 0, 1]
+    assert s.detach_force_n[RF] == world.detachments[-1].magnitude_n
+
+
 def test_the_process_hosted_sim_carries_the_faults_and_reports_them_at_the_end(flat):
     spec = SimSpec(flat, FAST, faults=(parse_fault("detach:rh@0.013"), parse_fault("detach:lf@0.02"),
                                        parse_fault("detach-silent:lh@0.03")))

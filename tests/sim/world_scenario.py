@@ -77,6 +77,11 @@ def _test_force(k: int) -> tuple[int, np.ndarray] | None:
     return None
 
 
+# truth columns written after the reference was: counts of the world's own events, not physics (a test
+# of the truth checks them against the world's detachment list)
+BOOKKEEPING = ("detachments", "detach_force_n", "detach_injected")
+
+
 def run_scenario(record_truth: bool = True, terrain: HeightMap | None = None) -> dict[str, np.ndarray]:
     """The scenario on the code at hand, on ``terrain`` (default :func:`reference_terrain`): every
     recorded quantity as arrays (first axis: period)."""
@@ -120,7 +125,8 @@ def run_scenario(record_truth: bool = True, terrain: HeightMap | None = None) ->
                 rec[key].append(np.array(value, dtype=float))
         out = {k: np.array(v) for k, v in rec.items()}
         if record_truth:
-            out.update({f"truth_{k}": np.asarray(v, dtype=float) for k, v in truth.arrays().items()})
+            out.update({f"truth_{k}": np.asarray(v, dtype=float) for k, v in truth.arrays().items()
+                        if k not in BOOKKEEPING})
         d = world.detachments
         out["detach_t_s"] = np.array([e.t_s for e in d])
         out["detach_limb"] = np.array([world.limbs.index(e.limb) for e in d], dtype=float)

@@ -41,12 +41,34 @@ def values(chunks, name: str) -> list:
     return out
 
 
-def test_every_foot_has_its_estimated_pull_against_the_holding_limit(recording):
+def test_every_foot_has_its_estimated_pull_and_its_true_hold_against_the_holding_limit(recording):
     summary, chunks = recording
+    limit = values(chunks["/hold/limit_n"], "Scalars:scalars")
+    assert len(limit) > 100 and {s[0] for s in limit} == {0.9}  # the robot's holding force, [sim] holding_force_n
     for limb in ("lf", "lh", "rh", "rf"):
-        series = values(chunks[f"/grip/pull_n/{limb}"], "Scalars:scalars")
-        assert len(series) > 100
-        assert {s[1] for s in series} == {0.9}  # the robot's holding force, [grip] holding_force_n
+        assert len(values(chunks[f"/grip/pull_n/{limb}"], "Scalars:scalars")) > 100
+        world = [s[0] for s in values(chunks[f"/hold/world_n/{limb}"], "Scalars:scalars")]
+        assert len(world) > 100 and max(world) < 0.9
+    # the world's hold on rf is gone from the injected loss on
+    rf = values(chunks["/hold/world_n/rf"], "Scalars:scalars")
+    assert rf[-1] == [0.0]
+
+
+def test_the_log_has_exactly_the_injected_loss_as_errors_with_force_and_phase(recording):
+    """One ERROR for the world's detachment of rf (log/faults), one for the controller seeing it
+    (log/grip); the planned release of lh before it is an INFO line of the gait log."""
+    summary, chunks = recording
+    faults = list(zip(values(chunks["/log/faults"], "TextLog:text"), values(chunks["/log/faults"], "TextLog:level")))
+    assert [(t[0].split(":")[0], lv[0]) for t, lv in faults] == [("DETACHMENT", "ERROR")]
+    text = faults[0][0][0]
+    assert text.startswith("DETACHMENT: rf lost its grasp in swing, step 0: injected fault (the hold carried ")
+    grip_errors = [t[0] for t, lv in zip(values(chunks["/log/grip"], "TextLog:text"),
+                                         values(chunks["/log/grip"], "TextLog:level")) if lv[0] == "ERROR"]
+    assert len(grip_errors) == 1 and grip_errors[0].startswith("GRIP LOST: rf in swing")
+    assert "estimated pull" in grip_errors[0]
+    gait = list(zip(values(chunks["/log/gait"], "TextLog:text"), values(chunks["/log/gait"], "TextLog:level")))
+    assert ([t[0] for t, _ in gait if "released its grasp" in t[0]], {lv[0] for t, lv in gait if "released" in t[0]}) \
+        == (["lh released its grasp (release, step 0)"], {"INFO"})
 
 
 def test_the_foot_the_controller_lost_is_marked_and_logged(recording):

@@ -341,12 +341,17 @@ def test_the_ground_truth_adapter_reads_plain_attributes():
         gia_margin_m_s2 = 0.1
         max_hold_force_n = 0.5
         com_acc_m_s2 = np.array([0.0, 3.0, 4.0])
+        hold_peak_n = np.full(4, 0.25)
+        detachments = np.array([0.0, 1.0, 0.0, 0.0])
+        detach_force_n = np.array([0.0, 1.2, 0.0, 0.0])
+        detach_injected = np.zeros(4)
 
     class GT:
         latest = Sample()
 
     r = truth_from_ground_truth(GT(), 2.0)()
     assert r is not None and r.momentum_rate_n == 10.0 and np.all(r.foot_force_n == 2.0)
+    assert r.hold_force_n.tolist() == [0.25] * 4 and r.detachments.tolist() == [0, 1, 0, 0]
 
 
 def test_bench_telemetry_reports_push_cost_and_drain_throughput():
