@@ -58,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "single runs differ by more than telemetry costs)")
     from controller.cli.telemetry_args import add_rerun_args
 
-    add_rerun_args(p)
+    add_rerun_args(p, linger=False)
     p.set_defaults(func=run)
 
 

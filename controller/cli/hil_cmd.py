@@ -121,10 +121,13 @@ class FaultLog:
         return list(self.seen.values())
 
 
-def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float | None = None) -> dict[str, Any]:
+def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float | None = None,
+             make_telemetry: Any = None) -> dict[str, Any]:
     """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``).
 
-    ``max_s`` caps the walk's sim time (tests walk a few seconds of it)."""
+    ``max_s`` caps the walk's sim time (tests walk a few seconds of it). ``make_telemetry``: a
+    :class:`~controller.cli.telemetry_args.TelemetryMaker` the caller lingers on (default: the flags',
+    which stops serving with the walk)."""
     from controller.cli.sim_cmd import check_sim_args, truth_summary
     from controller.cli.telemetry_args import telemetry_maker
     from controller.cli.sim_setup import build_sim
@@ -136,6 +139,10 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
 
     check_sim_args(args)
     faults = faults_of(args)
+    own_maker = None
+    maker = make_telemetry
+    if maker is None:
+        maker = own_maker = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
     rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst),
               rate_hz=rate, faults=faults)
@@ -162,12 +169,14 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
             result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, rig.sim.terrain, rate),
                               steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=cycle,
                               max_s=max_s or walk_time_limit_s(cfg, steps),
-                              progress=not args.quiet, make_telemetry=telemetry_maker(args, cfg),
+                              progress=not args.quiet, make_telemetry=maker,
                               on_loop_end=backend.close,
                               telemetry_context={"terrain": rig.sim.terrain, "truth": rig.sim.truth,
                                                  "mass_kg": model.total_mass_kg})
         finally:
             backend.close()
+            if own_maker is not None:
+                own_maker.stop()
         rig.check_alive()
     finally:
         sys.setswitchinterval(switch)
@@ -222,8 +231,17 @@ def human_summary(r: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = hil_walk(config_of(args), args)
-    emit(summary, args.json, human_summary)
+    from controller.cli.telemetry_args import linger_after_walk, telemetry_maker
+
+    cfg = config_of(args)
+    maker = telemetry_maker(args, cfg)
+    try:
+        summary = hil_walk(cfg, args, make_telemetry=maker)
+        emit(summary, args.json, human_summary)
+        linger_after_walk(maker)
+    finally:
+        if maker is not None:
+            maker.stop()
     return 0
 
 

@@ -82,7 +82,7 @@ def with_ports(setup: Any, given: list[str]) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from controller.cli.sim_cmd import check_sim_args
-    from controller.cli.telemetry_args import telemetry_maker
+    from controller.cli.telemetry_args import linger_after_walk, telemetry_maker
     from controller.cli.walk import planner_factory, run_walk, walk_summary
     from controller.errors import ConfigError
     from controller.robot.model import RobotModel
@@ -102,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     rate = args.rate or cfg.loop.rate_hz
     model = RobotModel(cfg.urdf_path)
     terrain = HeightMap.load(args.terrain) if args.terrain else None
+    maker = telemetry_maker(args, cfg)
     backend = HardwareBackend(setup)
     state = backend.open(1.0 / rate)  # checks every device; raises naming the first one that fails
     try:
@@ -115,7 +116,11 @@ def run(args: argparse.Namespace) -> int:
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate),
                           steps=steps, rate_hz=rate, paced=True, realtime_os=not args.no_rt,
                           progress=not args.json, on_loop_end=backend.close,
-                          make_telemetry=telemetry_maker(args, cfg), telemetry_context={"terrain": terrain})
+                          make_telemetry=maker, telemetry_context={"terrain": terrain})
+    except BaseException:
+        if maker is not None:
+            maker.stop()
+        raise
     finally:
         backend.close()  # leaves the actuators in the exit state (on_exit), on every path out
     summary = walk_summary(result, args.planner)
@@ -138,4 +143,5 @@ def run(args: argparse.Namespace) -> int:
         return "\n".join(lines)
 
     emit(summary, args.json, human)
+    linger_after_walk(maker)  # serve/web: the recording stays up, after the summary, until Ctrl-C
     return 0

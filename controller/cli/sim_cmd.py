@@ -74,10 +74,11 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
         from sim.faults import world_faults
 
         world_faults(faults, where="sim")
-    if make_telemetry is None:
+    own_maker = None
+    if make_telemetry is None:  # nobody lingers on telemetry made here: it stops serving with the walk
         from controller.cli.telemetry_args import telemetry_maker
 
-        make_telemetry = telemetry_maker(args, cfg)
+        make_telemetry = own_maker = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
     if sim_process is None:
         sim_process = bool(args.realtime)
@@ -101,6 +102,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
                                              "mass_kg": model.total_mass_kg})
     finally:
         backend.close()
+        if own_maker is not None:
+            own_maker.stop()
     if on_truth is not None:
         on_truth(setup.truth)
     summary = walk_summary(result, args.planner)
@@ -179,6 +182,15 @@ def human_summary(r: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = simulate(config_of(args), args)
-    emit(summary, args.json, human_summary)
+    from controller.cli.telemetry_args import linger_after_walk, telemetry_maker
+
+    cfg = config_of(args)
+    maker = telemetry_maker(args, cfg)
+    try:
+        summary = simulate(cfg, args, make_telemetry=maker)
+        emit(summary, args.json, human_summary)
+        linger_after_walk(maker)  # serve/web: the recording stays up, after the summary, until Ctrl-C
+    finally:
+        if maker is not None:
+            maker.stop()
     return 0

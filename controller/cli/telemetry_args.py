@@ -31,11 +31,13 @@ READY_TIMEOUT_S = 30.0
 from controller.terrain import HeightMap
 
 
-def add_rerun_args(parser: argparse.ArgumentParser) -> None:
-    """The telemetry flags; everything off unless ``--rerun`` names a sink."""
+def add_rerun_args(parser: argparse.ArgumentParser, *, linger: bool = True) -> None:
+    """The telemetry flags; everything off unless ``--rerun`` names a sink. ``linger``: the command
+    keeps ``serve``/``web`` up after its walk (``--rerun-linger``; it calls :meth:`TelemetryMaker.linger`)."""
     g = parser.add_argument_group("Rerun telemetry")
-    g.add_argument("--rerun", choices=MODES, default="off",
-                   help="live telemetry: save a .rrd, serve (gRPC, this machine only unless --rerun-bind), "
+    g.add_argument("--rerun", nargs="+", action=_RerunMode, default="off", metavar="MODE",
+                   help=f"live telemetry, MODE one of {', '.join(MODES)}: save a recording (`save PATH.rrd`, or "
+                        "`save --rerun-path PATH`), serve (gRPC, this machine only unless --rerun-bind), "
                         "web (also the web viewer, which listens on ALL interfaces), connect to a viewer, "
                         "spawn the desktop viewer (default: off)")
     g.add_argument("--rerun-path", type=Path, default=None, help="save: the recording file (PATH.rrd)")
@@ -47,8 +49,30 @@ def add_rerun_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--rerun-hz", type=float, default=100.0,
                    help="time series rate in the recording, Hz (default 100; events are always logged; "
                         "0 logs every control cycle)")
+    if linger:
+        g.add_argument("--rerun-linger", type=float, default=None, metavar="S",
+                       help="serve/web: after the walk (its summary printed first) keep serving the recording for "
+                            "S seconds (default: until Ctrl-C; 0: stop with the walk, as scripts and tests want)")
     g.add_argument("--rerun-port", type=int, default=DEFAULT_GRPC_PORT, help=argparse.SUPPRESS)
     g.add_argument("--rerun-web-port", type=int, default=DEFAULT_WEB_PORT, help=argparse.SUPPRESS)
+
+
+class _RerunMode(argparse.Action):
+    """``--rerun MODE`` and ``--rerun save PATH.rrd`` (Rerun's own scripts take ``--save PATH``): a
+    second word is accepted only after ``save`` and only if it ends in ``.rrd``, so that nothing else is
+    taken for a path. It sets ``rerun`` and ``rerun_path``."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        mode, *rest = values
+        if mode not in MODES:
+            parser.error(f"argument --rerun: invalid mode {mode!r} (choose from {', '.join(MODES)})")
+        if rest:
+            if mode != "save" or len(rest) > 1 or not rest[0].endswith(".rrd"):
+                parser.error(f"argument --rerun: unexpected {' '.join(rest)!r} after {mode!r}; only `--rerun save "
+                             "PATH.rrd` takes a second word (a path ending in .rrd; other paths: --rerun-path)")
+            namespace.rerun_path = Path(rest[0])
+        namespace.rerun = mode
 
 
 def sink_spec_from_args(args: argparse.Namespace) -> SinkSpec:
@@ -67,7 +91,8 @@ def thresholds_from_config(cfg: Any) -> Thresholds:
 
 def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loop: Any = None,
                         terrain: HeightMap | None = None, truth: Callable[[], TruthReading | None] | None = None,
-                        cfg: Any = None, announce: Callable[[str], None] | None = print) -> Telemetry | None:
+                        cfg: Any = None, announce: Callable[[str], None] | None = print,
+                        linger: bool = False) -> Telemetry | None:
     """A started Telemetry for the flags, ready (sink open, or failed: a warning), or None for ``--rerun off``."""
     spec = sink_spec_from_args(args)
     if spec.mode == "off":
@@ -77,7 +102,7 @@ def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loo
     if hz is not None and not (hz == 0 or 1.0 <= hz <= 2000.0):
         raise TelemetryError(f"--rerun-hz: expected 0 or a number in [1, 2000] Hz, got {hz}")
     tel = Telemetry(spec, controller=controller, loop=loop, truth=truth, terrain=terrain,
-                    thresholds=thresholds, announce=announce, series_hz=hz or None).start()
+                    thresholds=thresholds, announce=announce, series_hz=hz or None, linger=linger).start()
     # the telemetry process starts (imports, sink, static scene) before the loop does, not beside it
     if not tel.wait_ready(READY_TIMEOUT_S):
         warnings.warn(f"rerun: the telemetry process is not ready after {READY_TIMEOUT_S:.0f} s; the run starts "
@@ -104,18 +129,67 @@ def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], T
     return provide
 
 
-def telemetry_maker(args: argparse.Namespace, cfg: Any) -> Callable[..., Telemetry | None] | None:
-    """What ``run_walk`` calls to start a walk's telemetry (None when --rerun is off). Its
-    ``telemetry_context`` brings the terrain and, from a simulated world, the ground truth and the mass;
-    a robot has no ground truth, and its recording then shows commands, encoders, IMU, the monitor,
-    plans and the loop, with the base where the plan puts it."""
+class TelemetryMaker:
+    """What ``run_walk`` calls to start a walk's telemetry. Its ``telemetry_context`` brings the terrain
+    and, from a simulated world, the ground truth and the mass; a robot has no ground truth, and its
+    recording then shows commands, encoders, IMU, the monitor, plans and the loop, with the base where
+    the plan puts it.
+
+    With ``--rerun serve``/``web`` the telemetry keeps serving after the walk; the command prints its
+    summary, then calls :meth:`linger`, which ends after ``--rerun-linger`` seconds or at Ctrl-C.
+    """
+
+    def __init__(self, args: argparse.Namespace, cfg: Any) -> None:
+        self.args, self.cfg = args, cfg
+        linger_s = getattr(args, "rerun_linger", 0.0)
+        if linger_s is not None and not (np.isfinite(linger_s) and linger_s >= 0):
+            raise TelemetryError(f"--rerun-linger: expected seconds >= 0, got {linger_s}")
+        self.linger_s: float | None = linger_s
+        self.made: list[Telemetry] = []
+
+    def __call__(self, *, controller: Any, loop: Any, terrain: HeightMap | None = None, truth: Any = None,
+                 mass_kg: float | None = None) -> Telemetry | None:
+        provider = truth_from_ground_truth(truth, float(mass_kg)) if truth is not None else None
+        tel = telemetry_from_args(self.args, controller=controller, loop=loop, terrain=terrain, truth=provider,
+                                  cfg=self.cfg, announce=_to_stderr, linger=self.linger_s != 0)
+        if tel is not None:
+            self.made.append(tel)
+        return tel
+
+    def linger(self) -> None:
+        """After the walk: keep each closed telemetry that still serves up for ``--rerun-linger`` seconds
+        (None: until SIGINT/SIGTERM), saying so on stderr, then stop it. Ends at once when none serves."""
+        for tel in self.made:
+            if not tel.serving:
+                continue
+            where = tel.status.web_url or tel.status.url
+            until = "until Ctrl-C" if self.linger_s is None else f"for {self.linger_s:g} s (--rerun-linger)"
+            _to_stderr(f"rerun: the walk is over; still serving its recording at {where} {until}")
+            reason = tel.linger(self.linger_s)
+            _to_stderr({"interrupted": "rerun: stopped serving (interrupted)", "timeout": "rerun: stopped serving",
+                        "ended": "rerun: the telemetry process ended; no longer serving"}.get(reason, ""))
+
+
+    def stop(self) -> None:
+        """End every telemetry that still serves, at once (a caller that will not linger)."""
+        for tel in self.made:
+            if tel.serving:
+                tel.linger(0.0)
+
+
+def _to_stderr(text: str) -> None:
+    if text:
+        print(text, file=sys.stderr, flush=True)
+
+
+def telemetry_maker(args: argparse.Namespace, cfg: Any) -> TelemetryMaker | None:
+    """The :class:`TelemetryMaker` for the flags, or None when ``--rerun`` is off."""
     if getattr(args, "rerun", "off") == "off":
         return None
+    return TelemetryMaker(args, cfg)
 
-    def make(*, controller: Any, loop: Any, terrain: HeightMap | None = None, truth: Any = None,
-             mass_kg: float | None = None) -> Telemetry | None:
-        provider = truth_from_ground_truth(truth, float(mass_kg)) if truth is not None else None
-        return telemetry_from_args(args, controller=controller, loop=loop, terrain=terrain, truth=provider, cfg=cfg,
-                                   announce=lambda text: print(text, file=sys.stderr, flush=True))
 
-    return make
+def linger_after_walk(maker: TelemetryMaker | None) -> None:
+    """What a walking command does after printing its summary (nothing when telemetry is off)."""
+    if maker is not None:
+        maker.linger()

@@ -13,12 +13,15 @@ taken: every event of a row below ``mark`` is in this or an earlier message (the
 events before it commits the cycle's row), so the child drains rows only up to ``mark`` and a batch's
 plans are never late. Child -> parent: ``("ready", status)`` once the sink is open (or has failed) and
 the static scene is logged, ``("warn", text)`` for later failures, ``("done",)`` after the final flush.
+With ``linger`` (serve and web), the process then keeps its server up, everything logged, until the
+parent sends ``("quit",)`` or ends.
 Its counts (rows logged, rows discarded) are written into the ring's report counters after every batch,
 so the parent knows them even if this process dies.
 """
 
 from __future__ import annotations
 
+import signal
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,6 +29,7 @@ import numpy as np
 
 from controller.child_env import background
 from controller.telemetry import layout as L
+from controller.telemetry.blueprint import blueprint
 from controller.telemetry.logger import RerunLogger, Thresholds
 from controller.telemetry.ring import EventQueue, TelemetryRing
 from controller.telemetry.sinks import SinkSpec, open_sink
@@ -53,11 +57,16 @@ class DrainJob:
     batch_period_s: float
     feet_from_model: bool
     initial_base: tuple[np.ndarray, np.ndarray] | None  # the stance's base pose, until a plan says more
+    has_truth: bool = False  # a simulated world's ground truth comes with the rows (its panels are shown)
+    linger: bool = False  # serve/web: after the final flush, keep the server up until told ("quit") or orphaned
     niceness: int = 10
 
 
 def drain_main(job: DrainJob, conn: Any) -> None:
-    """The process's entry point."""
+    """The process's entry point. SIGINT is the parent's: a Ctrl-C at the terminal reaches the whole
+    process group, and this process must still log what is left, finish the file or keep serving until
+    the parent says (over the pipe, or by ending)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     background(job.niceness, idle=True)
     ring = TelemetryRing.attach(job.ring_name, job.capacity, job.width)
     try:
@@ -104,6 +113,7 @@ class _Drain:
                     m = RobotModel(job.urdf_path)
                     names = names or tuple(m.joint_names)
                     model = m if job.feet_from_model else None
+                self.rec.send_blueprint(blueprint(names, job.limbs, truth=job.has_truth))
                 self.logger = RerunLogger(self.rec, names, job.limbs, job.thresholds, job.urdf_path,
                                           job.rate_3d_hz, model, job.initial_base)
                 self.logger.log_static(job.terrain)
@@ -175,3 +185,16 @@ class _Drain:
             except Exception as exc:
                 self._warn(f"rerun: flushing the recording failed ({exc})")
         self._send("done")
+        if self.job.linger and self.active and self.job.spec.mode in ("serve", "web"):
+            self._serve()
+
+    def _serve(self) -> None:
+        """Keep the in-process server (and the web viewer) up with everything logged, until the parent
+        sends ``("quit",)`` or is gone."""
+        while True:
+            try:
+                msg = self.conn.recv()
+            except (EOFError, OSError):
+                return
+            if msg and msg[0] == "quit":
+                return

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import threading
 import time
 import warnings
@@ -87,7 +88,7 @@ class Telemetry:
                  limbs: tuple[str, ...] = ("lf", "lh", "rh", "rf"), urdf_path: Path = URDF_PATH,
                  capacity: int = 8192, batch_period_s: float = 0.1, rate_3d_hz: float = 30.0,
                  app_id: str = "astroclimb", announce: Callable[[str], None] | None = print,
-                 feet_from_model: bool = True, series_hz: float | None = None) -> None:
+                 feet_from_model: bool = True, series_hz: float | None = None, linger: bool = False) -> None:
         self.spec = spec
         loop_hz = float(getattr(loop, "rate_hz", 0.0) or 0.0)
         # time series every this many cycles (events are still taken every cycle): 500 Hz rows are more
@@ -112,7 +113,7 @@ class Telemetry:
             spec=spec, ring_name=self.ring.name, capacity=capacity, width=L.WIDTH, app_id=app_id, terrain=terrain,
             thresholds=thresholds, joint_names=tuple(joint_names) if joint_names is not None else None,
             limbs=tuple(limbs), urdf_path=str(urdf_path), rate_3d_hz=rate_3d_hz, batch_period_s=batch_period_s,
-            feet_from_model=feet_from_model,
+            feet_from_model=feet_from_model, has_truth=truth is not None, linger=linger and spec.mode in ("serve", "web"),
             initial_base=(np.asarray(initial.base_pos_m, float), np.asarray(initial.base_quat_xyzw, float))
             if initial is not None else None)
         self.events = EventQueue()
@@ -132,6 +133,7 @@ class Telemetry:
         self._warnings: list[str] = []
         self._closed = False
         self._stats: TelemetryStats | None = None
+        self._serving = False  # closed, and the process still serves everything logged (linger)
         # what the hook has seen, to queue only changes
         self._n_transitions = 0
         self._n_monitor = 0
@@ -187,7 +189,9 @@ class Telemetry:
                 self._warn(f"rerun: the telemetry process did not finish within {timeout_s:.0f} s and was stopped; "
                            "the recording may be incomplete and the rows it did not log are counted as dropped")
         proc = self.process
-        if proc is not None:
+        self._serving = (self._job.linger and self._done and not gave_up and proc is not None and proc.is_alive()
+                         and self.status.active)
+        if proc is not None and not self._serving:
             proc.join(0.5 if gave_up else timeout_s)  # done: it exits; link failed: it finishes the file first
             if proc.is_alive():  # nothing left to save: SIGKILL also ends a stopped process
                 proc.kill()
@@ -197,7 +201,8 @@ class Telemetry:
         if self._link is not None and not self._link.is_alive():
             for fd in (self._wake_r, self._wake_w):
                 os.close(fd)
-            self._conn.close()
+            if not self._serving:
+                self._conn.close()
         self.ring.close()
         stats = self.stats()
         if self.push_errors:
@@ -208,11 +213,61 @@ class Telemetry:
         self._stats = self.stats()
         return self._stats
 
+    @property
+    def serving(self) -> bool:
+        """True after :meth:`close` while the telemetry process still serves the whole recording
+        (``linger`` with serve or web), until :meth:`linger` ends it."""
+        return self._serving
+
+    def linger(self, seconds: float | None = None) -> str:
+        """Keep serving the finished recording for ``seconds`` (None: until SIGINT or SIGTERM), then stop
+        the server. Returns why it ended: "interrupted", "timeout", "ended" (the telemetry process went
+        away) or "not serving". Call it from the main thread (it takes SIGINT and SIGTERM meanwhile)."""
+        if not self._serving:
+            return "not serving"
+        proc = self.process
+        assert proc is not None
+        wake_r, wake_w = os.pipe()
+        handlers: dict[int, Any] = {}
+
+        def on_signal(signum: int, frame: Any) -> None:
+            os.write(wake_w, b"x")
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                handlers[sig] = signal.signal(sig, on_signal)
+        try:
+            ready = wait_any([proc.sentinel, wake_r], seconds)
+        finally:
+            for sig, old in handlers.items():
+                signal.signal(sig, old)
+            os.close(wake_r)
+            os.close(wake_w)
+        reason = "interrupted" if wake_r in ready else "ended" if proc.sentinel in ready else "timeout"
+        self._stop_serving()
+        return reason
+
+    def _stop_serving(self) -> None:
+        self._serving = False
+        proc = self.process
+        try:
+            self._conn.send(("quit",))
+        except (OSError, EOFError, ValueError):
+            pass
+        if proc is not None:
+            proc.join(3.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
+        self._conn.close()
+
     def __enter__(self) -> "Telemetry":
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+        if self._serving:
+            self._stop_serving()
 
     @property
     def url(self) -> str | None:

@@ -1,0 +1,78 @@
+"""The Rerun layout made for this robot, sent with every recording (and so saved in every .rrd).
+
+What an operator watches, on one screen, without building a view by hand:
+
+- left, large: the 3D world (terrain, robot, planned swing path, regression plane, force arrows,
+  gripper states, markers where a grasp was lost); under it the gait phase and each foot's hold status
+  as state timelines, and the text log (gait, monitor, grip, faults, plans);
+- right: every foot's hold force against the holding limit (the world's truth, where there is one,
+  and the controller's estimate everywhere), the GIA margin against zero (truth only), the IMU's
+  filtered linear and angular accelerations against the monitor's warn/slow/stop thresholds, the joints
+  grouped per limb (setpoint against measured), and the loop's timing.
+
+The time panel starts on ``sim_time`` (the robot's clock), not the tick counter. A robot (``run``)
+has no ground truth: its layout leaves out the GIA margin and the world's hold forces, and the hold
+plot shows the controller's estimate alone.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+# the views' names, as the viewer shows them (a test reads them back from a saved recording)
+WORLD_VIEW = "World"
+STATES_VIEW = "Gait phase and holds"
+LOG_VIEW = "Log"
+HOLD_VIEW = "Hold force per foot (N) vs holding limit"
+GIA_VIEW = "GIA margin (m/s^2) vs 0"
+IMU_LIN_VIEW = "IMU |a| (m/s^2) vs monitor limits"
+IMU_ANG_VIEW = "IMU |alpha| (rad/s^2) vs monitor limits"
+LOOP_VIEW = "Loop timing (s)"
+DEFAULT_TIMELINE = "sim_time"
+
+
+def joints_view_name(limb: str) -> str:
+    return f"{limb} joints (rad): setpoint vs measured"
+
+
+def view_names(limbs: Sequence[str], truth: bool) -> list[str]:
+    """Every view the layout holds, in order."""
+    names = [WORLD_VIEW, STATES_VIEW, LOG_VIEW, HOLD_VIEW]
+    if truth:
+        names.append(GIA_VIEW)
+    names += [IMU_LIN_VIEW, IMU_ANG_VIEW, *(joints_view_name(limb) for limb in limbs), LOOP_VIEW]
+    return names
+
+
+def blueprint(joint_names: Sequence[str], limbs: Sequence[str], *, truth: bool) -> Any:
+    """The layout as a ``rerun.blueprint.Blueprint``. ``truth``: the run has a simulated world's ground
+    truth (``sim``, ``hil``), so its panels are shown."""
+    import rerun.blueprint as rrb
+
+    per_limb = [rrb.TimeSeriesView(name=joints_view_name(limb),
+                                   contents=[f"/joints/{j}" for j in joint_names if j.startswith(f"{limb}_")])
+                for limb in limbs]
+    right: list[Any] = [rrb.TimeSeriesView(name=HOLD_VIEW, contents=["/hold/**", "/grip/pull_n/**"])]
+    shares = [2.0]
+    if truth:
+        right.append(rrb.TimeSeriesView(name=GIA_VIEW, contents=["/stability/gia_margin_m_s2"]))
+        shares.append(1.2)
+    right.append(rrb.Horizontal(rrb.TimeSeriesView(name=IMU_LIN_VIEW, contents=["/imu/lin_acc_m_s2"]),
+                                rrb.TimeSeriesView(name=IMU_ANG_VIEW, contents=["/imu/ang_acc_rad_s2"])))
+    shares.append(1.3)
+    right.append(rrb.Grid(*per_limb, grid_columns=2))
+    shares.append(3.0)
+    right.append(rrb.TimeSeriesView(name=LOOP_VIEW, contents=["/loop/timing_s"]))
+    shares.append(1.0)
+    left = rrb.Vertical(
+        rrb.Spatial3DView(name=WORLD_VIEW, origin="/", contents=["/world/**"]),
+        rrb.StateTimelineView(name=STATES_VIEW, origin="/", contents=["/gait/state", "/grip/state/**"]),
+        rrb.TextLogView(name=LOG_VIEW, origin="/log"),
+        row_shares=[5.0, 1.4, 1.8])
+    return rrb.Blueprint(
+        rrb.Horizontal(left, rrb.Vertical(*right, row_shares=shares), column_shares=[3.0, 2.0]),
+        rrb.TimePanel(timeline=DEFAULT_TIMELINE),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        auto_views=False,
+    )
