@@ -56,6 +56,7 @@ class RerunLogger:
         self._prev_attached: np.ndarray | None = None
         self._prev_detached: np.ndarray | None = None
         self._prev_state: dict[str, float] = {}  # per state entity: the last row's code
+        self._gait_state_started = False
         self.rows_logged = 0
 
     # ------------------------------------------------------------------ static scene
@@ -137,7 +138,9 @@ class RerunLogger:
         send("monitor/level", idx, scal(scalars=rows[:, L.MON_LEVEL]))
         send("gait/phase", idx, scal(scalars=rows[:, L.PHASE]))
         send("hold/limit_n", idx, scal(scalars=np.full(n, th.holding_limit_n)))
-        self._log_states("gait/state", rows[:, L.PHASE], t, ticks, L.PHASE_BY_CODE)
+        if not self._gait_state_started:  # the phase the walk starts in; the transitions' events do the rest
+            self._gait_state_started = True
+            self._log_states("gait/state", rows[:1, L.PHASE], t[:1], ticks[:1], L.PHASE_BY_CODE)
         pull, status = rows[:, L.HOLD_PULL], rows[:, L.HOLD_STATUS]
         est = np.isfinite(status).all(axis=1)
         if est.any():  # the controller's own view of each foot: on the robot as in sim and hil
@@ -389,6 +392,12 @@ class RerunLogger:
         for entity, (t, k, text, level) in groups.items():
             self.rec.send_columns(entity, [rr.TimeColumn("sim_time", duration=t), rr.TimeColumn("tick", sequence=k)],
                                   rr.TextLog.columns(text=text, level=level))
+        moves = [e for e in events if e.kind == "transition" and isinstance(e.payload, Transition)]
+        if moves:  # every phase change, exactly when it happened (rows are decimated, events are not)
+            self._gait_state_started = True
+            self.rec.send_columns("gait/state", [rr.TimeColumn("sim_time", duration=[e.payload.t_s for e in moves]),
+                                                 rr.TimeColumn("tick", sequence=[e.tick for e in moves])],
+                                  rr.StateChange.columns(state=[e.payload.target.value for e in moves]))
 
 
 _SIG_COLORS = [[60, 160, 255], [240, 200, 40], [250, 130, 30], [230, 40, 40]]
