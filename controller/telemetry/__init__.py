@@ -29,22 +29,31 @@ Entity paths (what to look for in the viewer)
 | `world/plan/foothold` | the step's target foothold | 1 per plan |
 | `world/grippers` | one point per foot, coloured by gripper state (green holding, yellow open, orange closing, purple empty, red fault) | 1 per 3D frame |
 | `world/contacts/force_n` | force arrows per foot, 0.1 m per N (truth) | 1 per 3D frame with truth |
-| `world/detachments` | red marker where a gripper lost its grasp (truth) | 1 per detachment |
+| `world/detachments` | red marker where the world lost a grasp (truth; a planned release is not one) | 1 per detachment |
+| `world/grip_lost` | magenta marker on a foot the controller believes lost, while it does | 1 per 3D frame and lost foot |
 | `joints/<joint>` | [setpoint, measured] joint position, rad (`lf_yaw` ... `rf_knee`) | 1 per cycle |
 | `imu/lin_acc_m_s2` | [filtered |a|, warn, slow, stop] of the reaction monitor | 1 per cycle |
 | `imu/ang_acc_rad_s2` | [filtered |angular acc|, warn, slow, stop] | 1 per cycle |
 | `monitor/level` | monitor level 0 normal, 1 warn, 2 slow, 3 stop | 1 per cycle |
 | `gait/phase` | gait phase code (names in the series label) | 1 per cycle |
+| `gait/state` | the gait phase as a state timeline (StateChange at every transition) | 1 per transition |
+| `hold/limit_n` | the grippers' holding limit, N | 1 per cycle |
+| `hold/world_n/<limb>` | each foot's largest |hold force| over the period (truth) | 1 per cycle with truth |
+| `grip/pull_n/<limb>` | the controller's estimated pull on each foot, N | 1 per cycle |
+| `grip/status/<limb>`, `grip/state/<limb>` | what the controller believes of each foot (free, holding, suspect, lost): code, and a state timeline | 1 per cycle; 1 per change |
 | `contact/max_force_n` | [max gripper hold force, holding limit] (truth) | 1 per cycle with truth |
-| `stability/gia_margin_m_s2` | GIA margin (truth) | 1 per cycle with truth |
+| `stability/gia_margin_m_s2` | [GIA margin, 0] (truth; below 0 the robot tips) | 1 per cycle with truth |
 | `momentum/rate_n` | |dP/dt| = M |a_com| (truth) | 1 per cycle with truth |
 | `momentum/planned_peak` | the plan's predicted max |dL/dt| [lin N, ang N m] | 1 per plan |
 | `plan/alpha` | momentum distribution factor alpha(t) along the swing | 1 per swing cycle |
 | `loop/timing_s` | [lateness, compute] of each cycle, s, logged at that cycle's tick | cycles - 1 (a cycle's timing is recorded after its hook; the last one is not logged) |
 | `telemetry/dropped_rows` | telemetry rows dropped so far (ring full) | 1 per batch |
-| `log/gait` | gait state transitions with their cause | 1 per transition |
+| `log/gait` | gait state transitions with their cause; INFO "<limb> released its grasp" at each planned release (truth) | 1 per transition / release |
 | `log/monitor` | monitor decisions (level changes) | 1 per decision |
-| `log/faults` | device faults, planning failures, detachments | 1 per event |
+| `log/grip` | hold-force guard levels, GRIP LOST (ERROR, with phase and estimated pull), recoveries | 1 per event |
+| `log/faults` | ERROR: device faults, planning failures, and DETACHMENT (the world lost a grasp, with its force and phase) | 1 per event |
+
+The layout (:mod:`controller.telemetry.blueprint`) is sent with every recording.
 | `log/plan` | each new step plan in one line | 1 per plan |
 """
 
