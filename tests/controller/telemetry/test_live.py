@@ -330,6 +330,22 @@ def test_flags_default_off_and_a_save_without_a_path_is_an_error(tmp_path):
     assert (tmp_path / "a.rrd").stat().st_size > 0
 
 
+def test_save_takes_a_path_ending_in_rrd_right_after_it_and_nothing_else(capsys):
+    """`--rerun save run.rrd`, as Rerun's own scripts write `--save PATH`; `--rerun-path` stays."""
+    a = _args("--rerun", "save", "run.rrd")
+    assert (a.rerun, a.rerun_path) == ("save", Path("run.rrd"))
+    a = _args("--rerun", "save", "--rerun-path", "out/x.rrd")
+    assert (a.rerun, a.rerun_path) == ("save", Path("out/x.rrd"))
+    assert _args("--rerun", "web").rerun == "web"
+    for argv, why in ((("--rerun", "save", "notes.txt"), "ending in .rrd"),
+                      (("--rerun", "web", "run.rrd"), "after 'web'"),
+                      (("--rerun", "save", "a.rrd", "b.rrd"), "only `--rerun save PATH.rrd`"),
+                      (("--rerun", "bogus"), "invalid mode 'bogus'")):
+        with pytest.raises(SystemExit):
+            _args(*argv)
+        assert why in capsys.readouterr().err
+
+
 def test_the_ground_truth_adapter_reads_plain_attributes():
     class Sample:
         base_pos_m = np.zeros(3)
