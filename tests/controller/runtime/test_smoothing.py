@@ -118,6 +118,27 @@ def test_invalid_limits_are_refused():
         JointSmoother(3, DT, SmoothingLimits(2.0, 10.0, 0.0, np.full(3, -1.0), np.full(3, 1.0)))
 
 
+def test_a_plan_within_the_limits_needs_no_solver_and_a_jerkier_one_gets_it():
+    """Following a plan that one period of jerk-limited motion can track, the command is the plan
+    itself, without Ruckig (the loop's cheapest cycle); a target whose acceleration steps faster than
+    the jerk limit allows goes through Ruckig, and what comes out stays jerk-limited."""
+    plan, vel, acc = sine_plan()
+    s = JointSmoother(3, DT, LIM)
+    s.reset(plan[0], vel[0])
+    out = np.array([s.update(p, v, a).copy() for p, v, a in zip(plan[1:], vel[1:], acc[1:])])
+    assert s.ruckig_cycles <= 2 and s.on_target_cycles >= len(plan) - 3
+    assert np.abs(_derivatives(out)[2]).max() <= 100.0 * 1.05
+    # the same plan with its acceleration held over 40 ms steps: jumps of ~0.4 rad/s^2 in one period
+    # (a jerk of ~190 rad/s^3 > 100) are Ruckig's, and the command stays within the jerk limit
+    held = acc.copy()
+    held[:] = acc[(np.arange(len(acc)) // 20) * 20]
+    s = JointSmoother(3, DT, LIM)
+    s.reset(plan[0], vel[0])
+    out = np.array([s.update(p, v, a).copy() for p, v, a in zip(plan[1:], vel[1:], held[1:])])
+    assert s.ruckig_cycles >= (len(plan) - 1) // 20 - 1
+    assert np.abs(_derivatives(out)[2]).max() <= 100.0 * 1.05
+
+
 def test_random_jumping_targets_never_fail_and_stay_jerk_limited():
     """Targets that jump every 80 ms to random states (any velocity and acceleration within the
     limits, many riding them) and move on as their state says: Ruckig never refuses, the command stays
