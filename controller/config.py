@@ -104,25 +104,39 @@ class GaitConfig:
     grasp_timeout_s: float = num(1.0, "s", gt=0.0, le=60.0)
     grasp_retries: int = num(2, "count", ge=0, le=10, integer=True)
     grasp_probe_m: float = num(0.002, "m", ge=0.0, le=0.02)  # each retry lowers the foot this much first
-    # pace: 1 = the paper's 14 s cycle, 2 = a 7 s cycle. It divides the swing, unload and base-move
-    # times; the gripper's open and close times (the hardware's), the timeouts, the smoothing limits
-    # and the monitor's thresholds (the hold force's) stay as they are
+    # pace: 1 = the paper's 14 s cycle, 2 = a 7 s cycle. A step (swing + unload + base move + the
+    # gripper's gripper_s) takes its time at 1 over time_scale; the gripper's open and close are the
+    # hardware's and no pace shortens them, so the swing, unload and base move share what is left in
+    # their proportions (pace_factor). The timeouts and the monitor's thresholds (the hold force's)
+    # stay; the smoothing's acceleration and jerk limits follow the pace (controller.runtime.params)
     time_scale: float = num(1.0, "x", ge=0.25, le=4.0)
+    gripper_s: float = num(0.2, "s (the gripper's open plus close time in a step)", ge=0.0, le=2.0)
+
+    @property
+    def pace_factor(self) -> float:
+        """What the swing, unload and base-move times are multiplied by at this pace: a step of
+        ``swing_s + unload_s + base_move_s + gripper_s`` at 1 takes that over ``time_scale``, the
+        gripper's share unchanged. 1 at time_scale 1; 0.470 at 2 with the shipped times (not 0.5:
+        the gripper's 0.2 s of each 1.75 s step does not shrink)."""
+        if self.time_scale == 1.0:
+            return 1.0
+        motion = self.swing_s + self.unload_s + self.base_move_s
+        return ((motion + self.gripper_s) / self.time_scale - self.gripper_s) / motion
 
     @property
     def swing_time_s(self) -> float:
         """The swing's duration at this pace."""
-        return self.swing_s / self.time_scale
+        return self.swing_s * self.pace_factor
 
     @property
     def base_move_time_s(self) -> float:
         """The base move's duration at this pace."""
-        return self.base_move_s / self.time_scale
+        return self.base_move_s * self.pace_factor
 
     @property
     def unload_time_s(self) -> float:
         """The unload's duration at this pace."""
-        return self.unload_s / self.time_scale
+        return self.unload_s * self.pace_factor
 
 
 @dataclass(frozen=True)
@@ -161,7 +175,11 @@ class LoopConfig:
 class SmoothingConfig:
     """Per-joint limits Ruckig enforces on what reaches the motors."""
 
-    max_velocity_rad_s: float = num(2.0, "rad/s", gt=0.0, le=20.0)
+    # the servos': an XM430-W350 turns 4.8 rad/s without load (46 rpm at 12 V), an XL430 6.0; 3.0 leaves
+    # 40 % of the slower one's. The acceleration and jerk limits are the paper's pace's and follow the
+    # [gait] time_scale (x pace^2 and x pace^3 when faster), so that a plan the smoother passes unchanged
+    # at the paper's pace passes unchanged at any pace
+    max_velocity_rad_s: float = num(3.0, "rad/s", gt=0.0, le=20.0)
     max_acceleration_rad_s2: float = num(10.0, "rad/s^2", gt=0.0, le=500.0)
     max_jerk_rad_s3: float = num(100.0, "rad/s^3", gt=0.0, le=1.0e5)
 
@@ -185,6 +203,9 @@ class MonitorConfig:
     ang_stop_rad_s2: float = num(24.0, "rad/s^2", gt=0.0)
     filter_hz: float = num(20.0, "Hz", gt=0.0, le=500.0)
     slow_factor: float = num(0.5, "fraction", gt=0.0, le=1.0)
+    # the trajectory clock's rate (1 running, slow_factor slowed, 0 paused) changes at most from 1 to 0
+    # in this long: the robot slows along its planned path, not by a step the smoother must absorb
+    clock_ramp_s: float = num(0.2, "s", ge=0.0, le=5.0)
 
 
 @dataclass(frozen=True)
@@ -412,6 +433,12 @@ def _cross_check(cfg: Config, source: str) -> None:
     if sorted(cfg.gait.order) != sorted(LIMBS):
         raise ConfigError(f"{source}: gait.order: expected each of {', '.join(LIMBS)} exactly once, "
                           f"got {list(cfg.gait.order)!r}")
+    g = cfg.gait
+    if g.pace_factor <= 0.0:
+        step = g.swing_s + g.unload_s + g.base_move_s + g.gripper_s
+        raise ConfigError(f"{source}: gait.time_scale: expected a pace whose step ({step:g} s at 1, so "
+                          f"{step / g.time_scale:.3g} s) still outlasts the gripper's gait.gripper_s "
+                          f"({g.gripper_s:g} s), got {g.time_scale!r}")
     if not cfg.ramp.w_min < cfg.ramp.w_max:
         raise ConfigError(f"{source}: ramp.w_max: expected a number > ramp.w_min ({cfg.ramp.w_min:g}), "
                           f"got {cfg.ramp.w_max!r}")

@@ -55,6 +55,7 @@ class ControllerParams:
     init_tolerance_rad: float = 0.01
     settle_s: float = 0.5  # time a terminal phase is held before the run counts as finished
     grip: GripParams = GripParams()
+    clock_ramp_s: float = 0.0  # the trajectory clock's rate goes from 1 to 0 in this long at most (0: at once)
 
 
 def _first_fatal(faults: tuple) -> str:
@@ -98,7 +99,8 @@ class Controller:
         self.plan_errors: list[str] = []
         self.tau_s = 0.0  # time along the current trajectory (slows with the monitor)
         self.wait_s = 0.0  # this cycle's time spent waiting for a plan (deterministic runs only)
-        self.time_scale = 1.0
+        self.time_scale = 1.0  # the trajectory clock's rate (1 running, slow_factor slowed, 0 paused)
+        self._clock_dot = 0.0  # its rate of change this cycle (1/s), for the target's acceleration
         self.t_s = 0.0
         self.cycles = 0
         self._target = np.zeros(n)
@@ -117,7 +119,7 @@ class Controller:
         self._cmd_pos, self._cmd_vel = np.zeros(n), np.zeros(n)  # the Command's arrays, reused every cycle
         self._cmd: Command | None = None
         z = np.zeros((2, n))  # load (or compile) the sampling kernel now, not in the first swing
-        sample_trajectory(z, z, z, True, 0.0, 1.0, 1.0, np.zeros(n), 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n), np.zeros(n))
+        sample_trajectory(z, z, z, True, 0.0, 1.0, 1.0, 0.0, np.zeros(n), 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n), np.zeros(n))
         self._refit: StepPlan | None = None  # GRASP: the base move fitted to the measured feet
         self._refit_asked = False
         self._probe_for = 0
@@ -200,9 +202,18 @@ class Controller:
         if prof is not None:
             prof.mark(2)
         grip_level = self.grip.level if self.grip is not None else Reaction.NORMAL
-        self.time_scale = self.p.slow_factor if max(level, grip_level) >= Reaction.SLOW else 1.0
+        want = self.p.slow_factor if max(level, grip_level) >= Reaction.SLOW else 1.0
         if grip_level >= Reaction.STOP:
-            self.time_scale = 0.0  # pause: the trajectory's clock stops, Ruckig brings the joints to rest
+            want = 0.0  # pause: the trajectory's clock stops
+        ramp = self.p.clock_ramp_s
+        now = self.time_scale
+        if ramp > 0.0 and want != now:  # the clock's rate moves toward what is wanted at 1 / ramp per second
+            step = dt / ramp
+            new_rate = min(want, now + step) if want > now else max(want, now - step)
+        else:
+            new_rate = want
+        self._clock_dot = (new_rate - now) / dt
+        self.time_scale = new_rate
         self._fetch_next_plan()
         if phase in (Phase.SWING, Phase.BASE_MOVE):
             self.tau_s += dt * self.time_scale
@@ -533,7 +544,7 @@ class Controller:
                 self._sampled = traj
             joints, vel, acc, has_acc = self._sample_args
             sample_trajectory(joints, vel, acc, has_acc, min(self.tau_s, traj.duration_s), traj.dt_s,
-                              self.time_scale, self._swing_offset, keep, dkeep, ddkeep, self._target,
+                              self.time_scale, self._clock_dot, self._swing_offset, keep, dkeep, ddkeep, self._target,
                               self._target_vel, self._target_acc)
             if phase is Phase.SWING and self._freeze:  # a foot was lost: the supports stop, the swing limb lands
                 self._hold_supports_frozen()

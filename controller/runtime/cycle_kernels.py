@@ -64,11 +64,12 @@ def monitor_filter(lin_raw, gyro_raw, at_rest, a, period_s, primed, lin, gyro, a
 
 
 @njit(cache=True)
-def sample_trajectory(joints, vel, acc, has_acc, t_s, dt_s, scale, offset, keep, dkeep, ddkeep,
+def sample_trajectory(joints, vel, acc, has_acc, t_s, dt_s, scale, scale_dot, offset, keep, dkeep, ddkeep,
                       out_p, out_v, out_a):  # pragma: no cover (compiled)
     """A plan's setpoint at ``t_s`` (clamped to its ends) by linear interpolation of its samples, plus
     a fading start offset (``keep * offset``, with its rates), with velocity and acceleration scaled by
-    the trajectory clock's rate ``scale`` (a slowed or paused clock). ``acc`` is used when
+    the trajectory clock's rate ``scale`` (a slowed or paused clock) and, on the acceleration, the
+    rate's own change ``scale_dot`` (1/s: a clock slowing down decelerates along the path). ``acc`` is used when
     ``has_acc``; otherwise the acceleration is the velocities' difference. At or past the end the
     target is at rest. Into out_p, out_v, out_a (n,). The per-cycle sample: as numpy calls on 12 values
     it was ~10 calls and their temporaries."""
@@ -91,4 +92,4 @@ def sample_trajectory(joints, vel, acc, has_acc, t_s, dt_s, scale, offset, keep,
             out_a[j] = 0.0
         else:
             out_v[j] = (v + dkeep * offset[j]) * scale
-            out_a[j] = (a + ddkeep * offset[j]) * s2
+            out_a[j] = (a + ddkeep * offset[j]) * s2 + (v + dkeep * offset[j]) * scale_dot

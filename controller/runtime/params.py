@@ -15,6 +15,19 @@ from controller.runtime.monitor import MonitorLimits
 from controller.runtime.smoothing import SmoothingLimits
 
 
+def smoothing_limits(cfg: Config, lower: np.ndarray, upper: np.ndarray) -> SmoothingLimits:
+    """Ruckig's limits at the config's pace. At [gait] time_scale above 1 every planned joint
+    acceleration is 1 / pace_factor^2 and every jerk 1 / pace_factor^3 of the paper's pace's, so the
+    acceleration and jerk limits grow alike: a plan the smoother passes unchanged at the paper's pace
+    passes unchanged at any faster one (held at the paper's limits, a 2x swing came out lagging and
+    then overshooting by 50 mrad, and its foot struck the rock at 0.15 m/s). The velocity limit is
+    the servos' and stays; slower paces keep the paper's limits."""
+    sm = cfg.smoothing
+    f = min(cfg.gait.pace_factor, 1.0)
+    return SmoothingLimits(sm.max_velocity_rad_s, sm.max_acceleration_rad_s2 / f ** 2, sm.max_jerk_rad_s3 / f ** 3,
+                           lower, upper)
+
+
 def controller_params(cfg: Config, model: RobotModel, steps_total: int,
                       rate_hz: float | None = None) -> ControllerParams:
     """Runtime parameters for ``steps_total`` steps at ``rate_hz`` (default: the config's rate)."""
@@ -30,11 +43,11 @@ def controller_params(cfg: Config, model: RobotModel, steps_total: int,
         steps_total=steps_total,
         lower_rad=lower,
         upper_rad=upper,
-        smoothing=SmoothingLimits(cfg.smoothing.max_velocity_rad_s, cfg.smoothing.max_acceleration_rad_s2,
-                                  cfg.smoothing.max_jerk_rad_s3, lower, upper),
+        smoothing=smoothing_limits(cfg, lower, upper),
         monitor=MonitorLimits(m.lin_warn_m_s2, m.lin_slow_m_s2, m.lin_stop_m_s2,
                               m.ang_warn_rad_s2, m.ang_slow_rad_s2, m.ang_stop_rad_s2, m.filter_hz),
         slow_factor=m.slow_factor,
+        clock_ramp_s=m.clock_ramp_s,
         timeouts=GaitTimeouts(g.release_timeout_s, g.grasp_timeout_s, g.grasp_retries, g.unload_time_s),
         max_step_rad=cfg.safety.max_joint_step_rad,
         max_missed_reads=cfg.safety.max_missed_reads,

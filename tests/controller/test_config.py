@@ -124,17 +124,25 @@ def test_an_extends_cycle_or_a_missing_base_is_named(tmp_path):
         load_config(write(tmp_path, 'extends = "gone.toml"\n'))
 
 
-def test_the_gait_time_scale_divides_the_swing_unload_and_base_move_times_and_nothing_else():
+def test_the_gait_time_scale_sets_the_cycle_and_leaves_the_grippers_time_alone():
+    """time_scale 2 is a 7 s cycle (the paper's 14 s over 2): each step is 1.75 s, of which the
+    gripper's open and close (gait.gripper_s, 0.2 s) do not shrink; the swing, unload and base move
+    share the rest in the paper's proportions."""
     from controller.config import config_from_table
 
     base = config_from_table({})
     fast = config_from_table({"gait": {"time_scale": 2.0}})
     g, f = base.gait, fast.gait
-    assert (f.swing_time_s, f.base_move_time_s, f.unload_time_s) == (g.swing_s / 2, g.base_move_s / 2, g.unload_s / 2)
     assert (g.swing_time_s, g.base_move_time_s, g.unload_time_s) == (g.swing_s, g.base_move_s, g.unload_s)
-    # the hardware's gripper times, the timeouts and the limits stay
-    assert fast.sim.gripper_close_s == base.sim.gripper_close_s
+    step_1 = g.swing_s + g.unload_s + g.base_move_s + g.gripper_s
+    assert step_1 == pytest.approx(3.5)  # 4 steps: the paper's 14 s cycle
+    step_2 = f.swing_time_s + f.unload_time_s + f.base_move_time_s + f.gripper_s
+    assert step_2 == pytest.approx(step_1 / 2) and f.gripper_s == g.gripper_s == 0.2
+    assert f.swing_time_s / f.base_move_time_s == pytest.approx(g.swing_s / g.base_move_s)
+    # the timeouts and the monitor stay; the smoothing's acceleration and jerk follow the pace
     assert (f.release_timeout_s, f.grasp_timeout_s) == (g.release_timeout_s, g.grasp_timeout_s)
     assert fast.smoothing == base.smoothing and fast.monitor == base.monitor
+    with pytest.raises(ConfigError, match="outlasts the gripper"):
+        config_from_table({"gait": {"time_scale": 4.0, "swing_s": 0.1, "base_move_s": 0.1, "gripper_s": 1.0}})
     with pytest.raises(ConfigError, match="gait.time_scale"):
         config_from_table({"gait": {"time_scale": 0.0}})

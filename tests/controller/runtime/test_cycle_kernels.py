@@ -68,16 +68,16 @@ def test_a_trajectory_sample_is_the_interpolation_plus_the_fading_offset_scaled_
     offset = RNG.normal(0, 0.01, n)
     p, v, a = np.zeros(n), np.zeros(n), np.zeros(n)
     for t in (0.0, 0.013, 0.4, 0.77, traj.duration_s, traj.duration_s + 0.5):
-        keep, dkeep, ddkeep, scale = 0.7, -0.3, 0.1, 0.5
+        keep, dkeep, ddkeep, scale, scale_dot = 0.7, -0.3, 0.1, 0.5, -2.5  # a clock slowing at 2.5 /s
         rp, rv, ra = np.zeros(n), np.zeros(n), np.zeros(n)
         traj.sample_into(min(t, traj.duration_s), rp, rv, ra)
         rp += keep * offset
+        ra = (ra + ddkeep * offset) * scale * scale + (rv + dkeep * offset) * scale_dot  # d/dt (v s) = a s^2 + v s'
         rv = (rv + dkeep * offset) * scale
-        ra = (ra + ddkeep * offset) * scale * scale
         if t >= traj.duration_s:
             rv[:], ra[:] = 0.0, 0.0
         sample_trajectory(joints, vel, acc if with_acc else vel, with_acc, min(t, traj.duration_s), dt, scale,
-                          offset, keep, dkeep, ddkeep, p, v, a)
+                          scale_dot, offset, keep, dkeep, ddkeep, p, v, a)
         np.testing.assert_allclose(p, rp, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(v, rv, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(a, ra, rtol=1e-12, atol=1e-12)

@@ -1,5 +1,6 @@
 """The hold-force guard in the loop: a pull near the holding force pauses the motion (the trajectory's
-clock stops), the pause lifts when the pull falls, and a pause that lasts holds the robot."""
+clock slows to a stop within ``[monitor] clock_ramp_s``), the pause lifts when the pull falls, and a
+pause that lasts holds the robot."""
 
 from __future__ import annotations
 
@@ -65,10 +66,15 @@ def walk(t0: float, t1: float, pause_max_s: float):
 
 def test_a_pull_past_the_stop_level_pauses_the_swing_until_it_falls():
     ctrl, taus = walk(t0=0.5, t1=1.0, pause_max_s=3.0)
-    during = [tau for t, ph, tau in taus if 0.6 <= t < 1.0 and ph is Phase.SWING]
-    assert during and max(during) - min(during) < 1e-9  # the swing's clock stood still
     stops = [e for e in ctrl.grip.events if e.level.name == "STOP"]
     assert stops and stops[0].limb == "rf" and 0.72 <= stops[0].pull_n <= 0.8 + 1e-6  # past 0.8 x 0.9 N
+    ramp_s = ctrl.p.clock_ramp_s
+    assert ramp_s == load_config().monitor.clock_ramp_s > 0
+    # the clock slows to rest within the ramp (its steps never grow: no jolt), then stands still
+    slowing = [tau for t, ph, tau in taus if stops[0].t_s <= t <= stops[0].t_s + ramp_s + DT and ph is Phase.SWING]
+    assert np.all(np.diff(np.diff(slowing)) <= 1e-12) and slowing[1] > slowing[0]
+    still = [tau for t, ph, tau in taus if stops[0].t_s + ramp_s + DT < t < 1.0 and ph is Phase.SWING]
+    assert len(still) > 10 and max(still) - min(still) < 1e-9
     assert ctrl.phase is Phase.DONE  # it lifted and the step finished
     assert ctrl.grip.losses == []
 

@@ -182,3 +182,34 @@ def test_read_only_and_strided_targets_are_taken_like_any_other():
         ro = plan[k].copy()
         ro.flags.writeable = False
         np.testing.assert_array_equal(a.update(ro, vel[k], acc[k]), b.update(wide[k, ::2], vel[k], acc[k]))
+
+
+def test_the_limits_follow_the_pace_so_a_faster_plan_passes_unchanged():
+    """At [gait] time_scale 2 every planned acceleration is 1/f^2 and every jerk 1/f^3 of the paper's
+    pace's (f = pace_factor): the acceleration and jerk limits grow alike and the velocity limit (the
+    servos') stays. Held at the paper's limits, the same plan comes out lagging, then overshooting,
+    which is what made a 2x swing strike the rock."""
+    from controller.config import config_from_table
+    from controller.runtime.params import smoothing_limits
+
+    slow, fast = config_from_table({}), config_from_table({"gait": {"time_scale": 2.0}})
+    f = fast.gait.pace_factor
+    box = (np.full(3, -1.0), np.full(3, 1.0))
+    lim1, lim2 = smoothing_limits(slow, *box), smoothing_limits(fast, *box)
+    assert lim2.max_velocity_rad_s == lim1.max_velocity_rad_s
+    assert lim2.max_acceleration_rad_s2 == pytest.approx(lim1.max_acceleration_rad_s2 / f ** 2)
+    assert lim2.max_jerk_rad_s3 == pytest.approx(lim1.max_jerk_rad_s3 / f ** 3)
+    # a plan near the paper's limits (0.05 rad at w: jerk 0.9 j_max, acceleration 0.74 a_max), sped up by
+    # 1/f (its velocity, 1.3 rad/s, still inside the servos' 3)
+    amp = 0.05
+    w = (0.9 * lim1.max_jerk_rad_s3 / amp) ** (1 / 3) / f
+    t = np.arange(0.0, 2 * np.pi / w, DT)
+    plan = [amp * np.sin(w * t)[:, None] * np.ones(3), amp * w * np.cos(w * t)[:, None] * np.ones(3),
+            -amp * w * w * np.sin(w * t)[:, None] * np.ones(3)]
+    assert amp * w < lim2.max_velocity_rad_s
+    for lim, follows in ((lim2, True), (lim1, False)):
+        s = JointSmoother(3, DT, lim)
+        s.reset(plan[0][0], plan[1][0])
+        out = np.array([s.update(p, v, a).copy() for p, v, a in zip(*(x[1:] for x in plan))])
+        off = np.abs(out - plan[0][1:]).max()
+        assert (off < 1e-6) == follows, off
