@@ -12,13 +12,15 @@ from controller.telemetry.ring import TelemetryRing
 WIDE = 16384  # 128 KiB rows: filling one takes long enough that a wrong commit order shows (see below)
 
 
-def produce(name: str, capacity: int, width: int, rows: int, go) -> None:
-    """A second process's producer: row n (the n-th committed) holds n in every column."""
+def produce(name: str, capacity: int, width: int, rows: int, go, enough) -> None:
+    """A second process's producer: row n (the n-th committed) holds n in every column. It offers
+    ``rows`` rows, and goes on offering (up to 50x more) until the consumer says it has ``enough``:
+    on a loaded machine the two processes may otherwise hardly run at the same time."""
     ring = TelemetryRing.attach(name, capacity, width)
     go.wait()
     try:
         offered = 0
-        while offered < rows:
+        while offered < rows or (not enough.is_set() and offered < 50 * rows):
             slot = ring.slot()
             offered += 1
             if slot is None:
@@ -79,9 +81,9 @@ def test_a_consumer_never_sees_a_torn_row_from_a_producer_in_another_process():
     cap = 4  # tiny: the producer laps the consumer all the time
     ring = TelemetryRing(cap, WIDE)
     ctx = mp.get_context("spawn")
-    go = ctx.Event()
+    go, enough = ctx.Event(), ctx.Event()
     rows = 40_000
-    proc = ctx.Process(target=produce, args=(ring.name, cap, WIDE, rows, go), daemon=True)
+    proc = ctx.Process(target=produce, args=(ring.name, cap, WIDE, rows, go, enough), daemon=True)
     proc.start()
     out = np.empty((cap, WIDE))
     expected = 0
@@ -95,6 +97,8 @@ def test_a_consumer_never_sees_a_torn_row_from_a_producer_in_another_process():
                 torn += int(not np.all(r == r[0]))
                 assert r[0] == expected, (r[0], expected)  # in order, none skipped: drops are the newest
                 expected += 1
+            if expected >= 500:
+                enough.set()
             if n == 0 and not proc.is_alive():
                 break
         proc.join(10)
@@ -103,8 +107,8 @@ def test_a_consumer_never_sees_a_torn_row_from_a_producer_in_another_process():
         assert n == 0
         assert torn == 0
         committed, refused = ring.write, ring.dropped
-        assert committed == expected and committed + refused == rows
-        assert committed > 100 and refused > 0  # both sides were busy at once (a loaded machine gives ~500)
+        assert committed == expected and committed + refused >= rows
+        assert committed >= 500 and refused > 0  # both sides were busy at once
     finally:
         if proc.is_alive():
             proc.kill()
