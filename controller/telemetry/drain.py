@@ -14,7 +14,7 @@ events before it commits the cycle's row), so the child drains rows only up to `
 plans are never late. Child -> parent: ``("ready", status)`` once the sink is open (or has failed) and
 the static scene is logged, ``("warn", text)`` for later failures, ``("done",)`` after the final flush.
 With ``linger`` (serve and web), the process then keeps its server up, everything logged, until the
-parent sends ``("quit",)`` or ends.
+parent ends it (SIGKILL: nothing is left to save), sends ``("quit",)`` or is gone.
 Its counts (rows logged, rows discarded) are written into the ring's report counters after every batch,
 so the parent knows them even if this process dies.
 """

@@ -248,17 +248,14 @@ class Telemetry:
         return reason
 
     def _stop_serving(self) -> None:
+        """End the lingering process at once: everything is logged and a served recording lives in its
+        memory only, so nothing is lost. It is killed rather than asked: it runs in SCHED_IDLE, and on a
+        busy machine it could take seconds to be scheduled and read a "quit"."""
         self._serving = False
         proc = self.process
-        try:
-            self._conn.send(("quit",))
-        except (OSError, EOFError, ValueError):
-            pass
         if proc is not None:
-            proc.join(3.0)
-            if proc.is_alive():
-                proc.kill()
-                proc.join(1.0)
+            proc.kill()
+            proc.join(2.0)
         self._conn.close()
 
     def __enter__(self) -> "Telemetry":

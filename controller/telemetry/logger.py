@@ -103,7 +103,8 @@ class RerunLogger:
         rec.log("momentum/planned_peak", rr.SeriesPoints(names=["planned max |dL/dt| lin (N)", "planned max |dL/dt| ang (N m)"],
                                                          markers=["circle", "diamond"]), static=True)
         rec.log("plan/alpha", rr.SeriesLines(names=["alpha"]), static=True)
-        rec.log("loop/timing_s", rr.SeriesLines(names=["lateness", "compute"]), static=True)
+        rec.log("loop/timing_s", rr.SeriesLines(names=["lateness", "compute"], colors=[[250, 130, 30], [60, 160, 255]]),
+                static=True)
         rec.log("gait/phase", rr.SeriesLines(names=["phase (" + ", ".join(f"{i}={p.value}" for i, p in enumerate(Phase)) + ")"]),
                 static=True)
         rec.log("monitor/level", rr.SeriesLines(names=["level (0 normal, 1 warn, 2 slow, 3 stop)"]), static=True)

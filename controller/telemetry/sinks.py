@@ -79,6 +79,9 @@ def port_free(host: str, port: int) -> bool:
     """True if a TCP server could bind host:port now."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as s:
+        # as the servers bind (tokio sets SO_REUSEADDR): a port whose last connections linger in
+        # TIME_WAIT after a run is free to them, and must be to this probe
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
         except OSError:

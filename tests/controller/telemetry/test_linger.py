@@ -125,7 +125,7 @@ def test_a_lingering_telemetry_serves_after_close_until_linger_ends_it():
         assert stats.process_exit_code is None and tel.serving  # closed: every row logged, still serving
         assert _listening(port)
         assert tel.linger(0.0) == "timeout"
-        assert not tel.serving and tel.process.exitcode == 0
+        assert not tel.serving and tel.process.exitcode == -9  # ended at once: nothing was left to save
         assert not _listening(port)
     finally:
         if tel.serving:
