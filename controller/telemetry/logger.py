@@ -359,6 +359,14 @@ class RerunLogger:
         rec = self.rec
         rec.set_time("sim_time", duration=e.t_s)
         rec.set_time("tick", sequence=e.tick)
+        prev = self._plan
+        if prev is not None and prev.limb == plan.limb and prev.swing.duration_s == plan.swing.duration_s \
+                and np.array_equal(np.asarray(prev.foothold_world_m), np.asarray(plan.foothold_world_m)):
+            # the same step's base move fitted again to where the feet are after the grasp: its swing is
+            # behind it, so only the new base move is news
+            rec.log("log/plan", rr.TextLog(f"base move of step {plan.limb} re-fitted to the measured feet: "
+                                           f"{plan.base_move.duration_s:.2f} s", level="INFO"))
+            return
         path = np.asarray(plan.swing_path_world_m, dtype=float)
         if path.ndim == 2 and len(path) >= 2 and np.all(np.isfinite(path)):
             rec.log("world/plan/swing_path", rr.LineStrips3D([path], colors=[[90, 160, 255]], radii=0.002))
