@@ -28,13 +28,14 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import threading
 import time
 from pathlib import Path
 
 import pytest
+
+from tests.net import free_port, listening
 
 pytestmark = pytest.mark.browser
 
@@ -101,20 +102,6 @@ def sync_playwright():
     except ImportError as exc:
         pytest.skip(f"the browser check needs {exc.name}: pip install -e '.[test]' (rerun-sdk with rerun.chunk)")
     return sync_playwright
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _listening(port: int) -> bool:
-    try:
-        with socket.create_connection(("127.0.0.1", port), timeout=1.0):
-            return True
-    except OSError:
-        return False
 
 
 class Walk:
@@ -205,7 +192,7 @@ def _changed(a, b) -> float:
 def test_web_viewer_gets_the_recording(sync_playwright, capsys):
     OUT_DIR.mkdir(exist_ok=True)
     SCREENSHOT.unlink(missing_ok=True)
-    grpc_port, web_port = _free_port(), _free_port()
+    grpc_port, web_port = free_port(), free_port()
     t0 = time.monotonic()
     walk = Walk(grpc_port, web_port)
     try:
@@ -235,8 +222,8 @@ def test_web_viewer_gets_the_recording(sync_playwright, capsys):
                 # the done-when of --rerun-linger: the walk is over, and both ports still serve
                 assert walk.proc.poll() is None, f"the process ended after its walk (no linger); " \
                                                  f"stderr:\n{walk.tail()}"
-                assert _listening(grpc_port), f"gRPC port {grpc_port} not listening while lingering"
-                assert _listening(web_port), f"web port {web_port} not listening while lingering"
+                assert listening(grpc_port), f"gRPC port {grpc_port} not listening while lingering"
+                assert listening(web_port), f"web port {web_port} not listening while lingering"
 
                 # the recording arrived: the page's viewer holds every row the walk logged
                 # (encoding the recording holds up the page for up to seconds while it ingests, so it is
@@ -289,7 +276,7 @@ def test_web_viewer_gets_the_recording(sync_playwright, capsys):
         # still lingering after all this: both ports up, and Ctrl-C ends it cleanly and quickly
         assert walk.proc.poll() is None, \
             f"the process ended before SIGINT (linger {LINGER_S} s too short?); stderr:\n{walk.tail()}"
-        assert _listening(grpc_port) and _listening(web_port), "a port stopped listening during the linger"
+        assert listening(grpc_port) and listening(web_port), "a port stopped listening during the linger"
         t_int = time.monotonic()
         walk.proc.send_signal(signal.SIGINT)
         try:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,17 +19,11 @@ import pytest
 
 from controller.telemetry import SinkSpec, Telemetry
 
-from .test_live import _listeners, free_port
+from tests.net import free_port, listening as _listening
+
+from .test_live import _listeners
 
 START_S = 180.0  # generous: a cold start imports pybullet, compiles kernels and walks a gait cycle
-
-
-def _listening(port: int) -> bool:
-    try:
-        with socket.create_connection(("127.0.0.1", port), timeout=1.0):
-            return True
-    except OSError:
-        return False
 
 
 class _Lines:

@@ -12,7 +12,6 @@ import dataclasses
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -29,6 +28,7 @@ from controller.cli.telemetry_args import add_rerun_args, telemetry_from_args, t
 from controller.runtime.loop import FixedRateLoop
 from controller.telemetry import SinkSpec, Telemetry, TelemetryError, TelemetryWarning, TruthReading
 from controller.terrain import HeightMap
+from tests.net import free_port
 
 from ..runtime.fakes import FakePlanner
 from ..runtime.test_controller import DT, RATE_HZ, make
@@ -59,12 +59,6 @@ class AlphaPlanner(FakePlanner):
         plan = super().plan(start, limb)
         alpha = np.linspace(0.0, 1.0, len(plan.swing.joints_rad))
         return dataclasses.replace(plan, figures=dataclasses.replace(plan.figures, alpha=alpha))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run_walk(model, on_cycle_factory=None, steps=2, seconds=4.0):
