@@ -20,7 +20,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from controller.telemetry import SinkSpec, Telemetry
-from controller.telemetry.blueprint import DEFAULT_TIMELINE, GIA_VIEW, view_names
+from controller.telemetry.blueprint import view_names
 
 from .test_live import run_walk
 
@@ -74,11 +74,18 @@ def clean_walk(tmp_path_factory):
     return json.loads(out.stdout.strip().splitlines()[-1]), where / "run.rrd"
 
 
+# what an operator finds on screen, as the issue lists it (the views' titles)
+ROBOT_VIEWS = ["World", "Gait phase and holds", "Log", "Hold force per foot (N) vs holding limit",
+               "IMU |a| (m/s^2) vs monitor limits", "IMU |alpha| (rad/s^2) vs monitor limits",
+               *(f"{limb} joints (rad): setpoint vs measured" for limb in LIMBS), "Loop timing (s)"]
+TRUTH_VIEWS = ["GIA margin (m/s^2) vs 0"]
+
+
 def test_the_recording_holds_the_robots_layout_on_the_sim_time_timeline(clean_walk):
     summary, path = clean_walk
     names, timelines = _blueprint(path)
-    assert sorted(names) == sorted(view_names(LIMBS, truth=True))
-    assert timelines == [DEFAULT_TIMELINE]
+    assert sorted(names) == sorted(ROBOT_VIEWS + TRUTH_VIEWS) == sorted(view_names(LIMBS, truth=True))
+    assert timelines == ["sim_time"]
 
 
 def test_a_clean_walk_logs_its_planned_releases_as_info_and_no_error(clean_walk):
@@ -110,5 +117,5 @@ def test_a_robots_recording_has_the_same_layout_without_the_truth_panels(model, 
     _, _, _, tel = run_walk(model, factory, steps=1, seconds=1.0)
     tel.close()
     names, timelines = _blueprint(path)
-    assert sorted(names) == sorted(view_names(LIMBS, truth=False)) and GIA_VIEW not in names
-    assert timelines == [DEFAULT_TIMELINE]
+    assert sorted(names) == sorted(ROBOT_VIEWS) == sorted(view_names(LIMBS, truth=False))
+    assert timelines == ["sim_time"]
