@@ -139,3 +139,22 @@ def test_a_saved_recording_never_lingers(tmp_path):
     assert tel.wait_ready(30)
     tel.close()
     assert not tel.serving and tel.process.exitcode == 0
+
+
+def test_a_walk_run_from_code_does_not_leave_a_server_behind():
+    """`simulate()` called by a script (a campaign, a test) with `--rerun serve` and no linger of its
+    own: the server it made stops with the walk, instead of serving until the interpreter exits."""
+    import argparse
+
+    from controller.cli.fault_args import add_fault_args
+    from controller.cli.sim_cmd import add_sim_args, simulate
+    from controller.config import load_config
+
+    port = free_port()
+    p = argparse.ArgumentParser()
+    add_sim_args(p)
+    add_fault_args(p, world_only=True)
+    args = p.parse_args(["--quiet", "--cycles", "0", "--rerun", "serve", "--rerun-port", str(port)])
+    assert args.rerun_linger is None  # the flags' default: serve until Ctrl-C, had the command lingered
+    summary = simulate(load_config(), args)
+    assert summary["telemetry"]["sink_active"] and not _listening(port)
