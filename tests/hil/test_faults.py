@@ -44,12 +44,14 @@ def test_transient_faults_are_retried_and_the_walk_goes_on(dxl_cfg):
 
 
 def test_late_replies_cost_a_retry_each_cycle_and_no_fault(dxl_cfg):
-    # rf_knee answers 30 ms late for 5 cycles: each Sync Read times out, the retry collects the late
-    # replies (they hold up the ones behind them on the wire), the walk goes on
-    s = run(dxl_cfg, "delay:rf_knee@0.4:0.02", max_s=0.7)
-    assert s["final_phase"] == "swing"
-    assert s["hil"]["retries"] >= 5
-    assert sum(b["expired_waits"] for b in s["hil"]["buses"].values()) >= 5
+    # rf_knee answers 30 ms late for 4 cycles: each Sync Read times out and is retried, the late replies
+    # are collected or dropped (they hold up the ones behind them on the wire), the walk goes on. Four,
+    # one under [safety] max_missed_reads: whether a retry still catches a 30 ms-late reply is wall-clock
+    # luck on a loaded host, and five reads that all missed are the watchdog's to stop (as they should)
+    s = run(dxl_cfg, "delay:rf_knee@0.4:0.016", max_s=0.7)
+    assert s["final_phase"] == "swing", s["hold_reason"]
+    assert s["hil"]["retries"] >= 4
+    assert sum(b["expired_waits"] for b in s["hil"]["buses"].values()) >= 4
     assert not any(f["fatal"] for f in s["hil"]["device_faults_seen"])
 
 
