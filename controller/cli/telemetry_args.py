@@ -173,8 +173,7 @@ class TelemetryMaker:
     def stop(self) -> None:
         """End every telemetry that still serves, at once (a caller that will not linger)."""
         for tel in self.made:
-            if tel.serving:
-                tel.linger(0.0)
+            tel.stop_serving()
 
 
 def _to_stderr(text: str) -> None:

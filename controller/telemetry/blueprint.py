@@ -35,15 +35,6 @@ def joints_view_name(limb: str) -> str:
     return f"{limb} joints (rad): setpoint vs measured"
 
 
-def view_names(limbs: Sequence[str], truth: bool) -> list[str]:
-    """Every view the layout holds, in order."""
-    names = [WORLD_VIEW, STATES_VIEW, LOG_VIEW, HOLD_VIEW]
-    if truth:
-        names.append(GIA_VIEW)
-    names += [IMU_LIN_VIEW, IMU_ANG_VIEW, *(joints_view_name(limb) for limb in limbs), LOOP_VIEW]
-    return names
-
-
 def blueprint(joint_names: Sequence[str], limbs: Sequence[str], *, truth: bool) -> Any:
     """The layout as a ``rerun.blueprint.Blueprint``. ``truth``: the run has a simulated world's ground
     truth (``sim``, ``hil``), so its panels are shown."""

@@ -14,7 +14,7 @@ events before it commits the cycle's row), so the child drains rows only up to `
 plans are never late. Child -> parent: ``("ready", status)`` once the sink is open (or has failed) and
 the static scene is logged, ``("warn", text)`` for later failures, ``("done",)`` after the final flush.
 With ``linger`` (serve and web), the process then keeps its server up, everything logged, until the
-parent ends it (SIGKILL: nothing is left to save), sends ``("quit",)`` or is gone.
+parent ends it (SIGKILL: nothing is left to save) or is gone.
 Its counts (rows logged, rows discarded) are written into the ring's report counters after every batch,
 so the parent knows them even if this process dies.
 """
@@ -58,7 +58,7 @@ class DrainJob:
     feet_from_model: bool
     initial_base: tuple[np.ndarray, np.ndarray] | None  # the stance's base pose, until a plan says more
     has_truth: bool = False  # a simulated world's ground truth comes with the rows (its panels are shown)
-    linger: bool = False  # serve/web: after the final flush, keep the server up until told ("quit") or orphaned
+    linger: bool = False  # serve/web: after the final flush, keep the server up until the parent ends this process or is gone
     niceness: int = 10
 
 
@@ -190,11 +190,9 @@ class _Drain:
 
     def _serve(self) -> None:
         """Keep the in-process server (and the web viewer) up with everything logged, until the parent
-        sends ``("quit",)`` or is gone."""
+        ends this process or is gone (the pipe's end)."""
         while True:
             try:
-                msg = self.conn.recv()
+                self.conn.recv()
             except (EOFError, OSError):
-                return
-            if msg and msg[0] == "quit":
                 return

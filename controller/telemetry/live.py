@@ -244,13 +244,15 @@ class Telemetry:
             os.close(wake_r)
             os.close(wake_w)
         reason = "interrupted" if wake_r in ready else "ended" if proc.sentinel in ready else "timeout"
-        self._stop_serving()
+        self.stop_serving()
         return reason
 
-    def _stop_serving(self) -> None:
-        """End the lingering process at once: everything is logged and a served recording lives in its
-        memory only, so nothing is lost. It is killed rather than asked: it runs in SCHED_IDLE, and on a
-        busy machine it could take seconds to be scheduled and read a "quit"."""
+    def stop_serving(self) -> None:
+        """End the lingering process at once (nothing to do when it does not serve). Everything is
+        logged and a served recording lives in its memory only, so nothing is lost. It is killed rather
+        than asked: it runs in SCHED_IDLE, and on a busy machine it took seconds to read a message."""
+        if not self._serving:
+            return
         self._serving = False
         proc = self.process
         if proc is not None:
@@ -263,8 +265,7 @@ class Telemetry:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-        if self._serving:
-            self._stop_serving()
+        self.stop_serving()
 
     @property
     def url(self) -> str | None:
@@ -357,6 +358,8 @@ class Telemetry:
                         row[L.DETACH_INJECTED] = tr.detach_injected
                     else:  # a truth that cannot tell a release from a detachment: every letting go counts
                         row[L.DETACHED] = np.nan
+                        row[L.DETACH_FORCE] = np.nan
+                        row[L.DETACH_INJECTED] = np.nan
                 else:
                     row[L.TRUTH_VALID] = 0.0
                 self.ring.commit()

@@ -20,7 +20,6 @@ import pytest
 from rerun.chunk import RrdReader
 
 from controller.telemetry import SinkSpec, Telemetry
-from controller.telemetry.blueprint import view_names
 
 from .test_live import run_walk
 
@@ -84,7 +83,7 @@ TRUTH_VIEWS = ["GIA margin (m/s^2) vs 0"]
 def test_the_recording_holds_the_robots_layout_on_the_sim_time_timeline(clean_walk):
     summary, path = clean_walk
     names, timelines = _blueprint(path)
-    assert sorted(names) == sorted(ROBOT_VIEWS + TRUTH_VIEWS) == sorted(view_names(LIMBS, truth=True))
+    assert sorted(names) == sorted(ROBOT_VIEWS + TRUTH_VIEWS)
     assert timelines == ["sim_time"]
 
 
@@ -117,5 +116,5 @@ def test_a_robots_recording_has_the_same_layout_without_the_truth_panels(model, 
     _, _, _, tel = run_walk(model, factory, steps=1, seconds=1.0)
     tel.close()
     names, timelines = _blueprint(path)
-    assert sorted(names) == sorted(ROBOT_VIEWS) == sorted(view_names(LIMBS, truth=False))
+    assert sorted(names) == sorted(ROBOT_VIEWS)
     assert timelines == ["sim_time"]

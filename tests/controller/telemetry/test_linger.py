@@ -121,8 +121,7 @@ def test_a_lingering_telemetry_serves_after_close_until_linger_ends_it():
         assert not tel.serving and tel.process.exitcode == -9  # ended at once: nothing was left to save
         assert not _listening(port)
     finally:
-        if tel.serving:
-            tel.linger(0.0)
+        tel.stop_serving()
 
 
 def test_a_telemetry_without_linger_stops_serving_at_close():
