@@ -127,7 +127,7 @@ class JointSmoother:
             raise SmoothingError(f"{what}: non-finite value at joint index {[bad % self.n]}")
         if bad == _ON_TARGET:  # the target is one jerk-limited period away: the command is the target
             self.on_target_cycles += 1
-            clip_into(self._target, self._lower, self._upper, self.position_rad)
+            self.position_rad[:] = self._target  # clamped into the box by the kernel
             self.velocity_rad_s[:] = self._target_vel
             self.acceleration_rad_s2[:] = self._target_acc
             return self.position_rad
