@@ -283,7 +283,8 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
 
 # ---------------------------------------------------------------------------------------------- figures
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (files, no display), imported only when a figure is drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -373,7 +374,7 @@ def _draw_roughness(ax_force, ax_rate, summaries: Sequence[dict[str, Any]],
 
 def plot_terrain(path: Path, runs: Sequence[RunResult], holding_force_n: float) -> Path:
     """One terrain's figure: max contact force and GIA margin vs time, both planners."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.2), constrained_layout=True)
     _draw_time_series(a, b, runs, holding_force_n, terrain_label(terrain_key(runs[0].summary)))
     fig.savefig(path, dpi=110)
@@ -384,7 +385,7 @@ def plot_terrain(path: Path, runs: Sequence[RunResult], holding_force_n: float) 
 def plot_roughness(path: Path, summaries: Sequence[dict[str, Any]], aggregates: dict[str, dict[str, Any]],
                    holding_force_n: float) -> Path:
     """Peak force and detachment rate against the Hurst exponent, both planners."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.2), constrained_layout=True)
     _draw_roughness(a, b, summaries, aggregates, holding_force_n)
     fig.savefig(path, dpi=110)
@@ -406,7 +407,7 @@ def overview_terrains(terrains: Sequence[Sequence[RunResult]],
 def plot_overview(path: Path, terrains: Sequence[Sequence[RunResult]], summaries: Sequence[dict[str, Any]],
                   aggregates: dict[str, dict[str, Any]], holding_force_n: float, title: str) -> Path:
     """Everything at a glance: a row per terrain (the first few) and, for several Hurst values, roughness."""
-    plt = _pyplot()
+    plt = pyplot()
     shown = overview_terrains(terrains)
     if len(shown) < len(terrains):
         title += (f" — {len(shown)} of {len(terrains)} terrains shown (those where a walk failed, then the "

@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from controller.report import PAPER_NOTE
+from controller.report import PAPER_NOTE, pyplot
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 PLANNER_ORDER = ("baseline", "ramp")
@@ -212,15 +212,6 @@ def render_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
 
 # ---------------------------------------------------------------------------------------------- figure
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _colours(names: Sequence[str]) -> dict[str, str]:
     cycle = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
              "tab:cyan", "tab:gray"]
@@ -235,7 +226,7 @@ def _colours(names: Sequence[str]) -> dict[str, str]:
 def plot_campaign(path: Path, rows: Sequence[dict[str, Any]], title: str) -> Path:
     """Six panels: detachment and adrift rate vs Hurst (Wilson bars), peak hold force and lowest GIA margin
     per Hurst (boxes), speed against detachment rate, wall time per walk."""
-    plt = _pyplot()
+    plt = pyplot()
     by_variant = rates(rows, by="variant")
     names = list(by_variant)
     colour = _colours(names)
