@@ -250,6 +250,9 @@ def human(d: dict[str, Any]) -> str:
                  + ("; INTERRUPTED: run again with --resume to go on" if d.get("interrupted") else "")]
     for planner, per in (d.get("rates_by_variant") or d["rates"]).items():
         for h, c in per.items():
+            if not c["walks"]:  # every walk of the point failed: there is no rate
+                lines.append(f"  {planner:8s} Hurst {h}:    0 walks ran to a summary, {c['failed']} failed")
+                continue
             lines.append(f"  {planner:8s} Hurst {h}: {c['walks']:4d} walks, detached {c['detachment_rate'] * 100:5.1f} % "
                          f"(95 % CI {c['ci_low'] * 100:.1f}-{c['ci_high'] * 100:.1f} %), adrift "
                          f"{c['adrift_rate'] * 100:.1f} %" + (f", {c['failed']} failed" if c["failed"] else ""))

@@ -31,14 +31,22 @@ FIGURE = "campaign.png"
 
 
 def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """The Wilson score interval of k successes in n trials ((0, 1) for n = 0)."""
+    """The Wilson score interval of k successes in n trials ((0, 1) for n = 0).
+
+    The interval always holds the observed rate k / n: at k = 0 its low end is 0 and at k = n its high end is
+    1 exactly (in closed form they are; in floating point ``centre - half`` came out 2.8e-17 for 0 of 7, and
+    an error bar below its own point is negative, which matplotlib refuses)."""
     if n <= 0:
         return 0.0, 1.0
+    if not 0 <= k <= n:
+        raise ValueError(f"wilson: {k} successes in {n} trials")
     p = k / n
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    lo = 0.0 if k == 0 else min(p, max(0.0, centre - half))
+    hi = 1.0 if k == n else max(p, min(1.0, centre + half))
+    return lo, hi
 
 
 def hurst_key(hurst: float) -> str:
@@ -172,6 +180,9 @@ def render_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
               "|---|---:|---:|---:|---|---:|---|---:|"]
     for name, per in by_variant.items():
         for h, c in per.items():
+            if not c["walks"]:  # every walk of the point failed: no rate, not a rate of 0
+                lines.append(f"| {name} | {h} | 0 | - | - | - | - | {c['failed']} |")
+                continue
             lines.append(f"| {name} | {h} | {c['walks']} | {c['detached']} | {_pct(c['detachment_rate'])} "
                          f"({_pct(c['ci_low'])}-{_pct(c['ci_high'])}) | {c['adrift']} | {_pct(c['adrift_rate'])} "
                          f"({_pct(c['adrift_ci_low'])}-{_pct(c['adrift_ci_high'])}) | {c['failed']} |")
@@ -243,10 +254,16 @@ def plot_campaign(path: Path, rows: Sequence[dict[str, Any]], title: str) -> Pat
         off = slot * width * 0.6
         for a, rate, lo, hi in ((ax[0][0], "detachment_rate", "ci_low", "ci_high"),
                                 (ax[0][1], "adrift_rate", "adrift_ci_low", "adrift_ci_high")):
-            y = np.array([per[h][rate] for h in per]) * 100
-            err = np.array([[per[h][rate] - per[h][lo] for h in per], [per[h][hi] - per[h][rate] for h in per]]) * 100
-            a.errorbar(np.array(hs) + off, y, yerr=err, fmt="-o", color=colour[name], capsize=4,
-                       label=f"{name} (n per point: {min(per[h]['walks'] for h in per)}-{max(per[h]['walks'] for h in per)})")
+            # a point with no walk that ran to a summary (every row an error or lost) has no rate to draw
+            drawn = [h for h in per if per[h]["walks"] > 0]
+            if not drawn:
+                continue
+            y = np.array([per[h][rate] for h in drawn]) * 100
+            err = np.array([[per[h][rate] - per[h][lo] for h in drawn],
+                            [per[h][hi] - per[h][rate] for h in drawn]]) * 100
+            a.errorbar(np.array([float(h) for h in drawn]) + off, y, yerr=err, fmt="-o", color=colour[name],
+                       capsize=4, label=f"{name} (n per point: {min(per[h]['walks'] for h in drawn)}-"
+                                        f"{max(per[h]['walks'] for h in drawn)})")
         mine = [r for r in ok if variant_of(r, axes_of) == name]
         for a, col in ((ax[1][0], "max_contact_force_n"), (ax[1][1], "min_gia_margin")):
             data, pos = [], []
