@@ -7,6 +7,7 @@ Against the emulated servos' registers (``hil.dynamixel_chain``), which keep the
 
 from __future__ import annotations
 
+import math
 import tomllib
 
 import numpy as np
@@ -47,12 +48,43 @@ def test_a_servo_set_to_reverse_mode_against_the_config_is_refused_by_name():
     assert moved(chain) == []
 
 
-def test_a_config_that_says_reverse_opens_a_reversed_servo():
-    chain = fresh_chain()
-    chain[3].table[10] = 0x01
-    table = {**TABLE, "joints": {**TABLE["joints"], "lf_knee": {**TABLE["joints"]["lf_knee"],
-                                                                 "drive_mode_reverse": True}}}
-    backend(chain, table).open(0.002)
+def reverse_calibrated(reverse: bool) -> dict:
+    """The shipped table with lf_knee's drive_mode_reverse set to ``reverse`` (its direction stays -1)."""
+    return {**TABLE, "joints": {**TABLE["joints"], "lf_knee": {**TABLE["joints"]["lf_knee"],
+                                                               "drive_mode_reverse": reverse}}}
+
+
+def test_a_config_that_says_reverse_opens_a_reversed_servo_and_reads_its_shaft_turned_the_other_way():
+    """Drive Mode bit 0 (Reverse Mode) counts the shaft the other way round on the bus. The config's
+    ``drive_mode_reverse = true`` says lf_knee was calibrated so: open() accepts it, and the joint reads
+    and moves mirrored against the same shaft on a servo in Normal Mode.
+
+    By hand, with the e-Manual's Present Position unit (4096 ticks a turn, 0.088 deg a tick) and the config's
+    q = direction (ticks - zero_ticks) 2 pi / 4096 (lf_knee: direction -1, zero_ticks 2048): the shaft 512
+    ticks (45 deg) below the centre, at 1536, is on the bus 1536 in Normal Mode, q = -(1536 - 2048) ticks =
+    +pi/4; in Reverse Mode the bus counts it 4096 - 1536 = 2560 (the emulator's mirror about the centre),
+    q = -(2560 - 2048) ticks = -pi/4."""
+    shaft_ticks = 2048 - 512
+    reads, shafts = {}, {}
+    for reverse in (False, True):
+        chain = fresh_chain()
+        chain[3].table[10] = int(reverse)
+        chain[3].set_present(position_ticks=shaft_ticks)
+        hb = backend(chain, reverse_calibrated(reverse))
+        hb.open(0.002)
+        assert chain[3].get("present_position") == (4096 - shaft_ticks if reverse else shaft_ticks)
+        reads[reverse] = float(hb.read().joint_pos_rad[2])
+        # a knee goal of -pi/2 is bus tick 2048 + 1024 = 3072 either way; the reversed shaft goes to 4096 - 3072
+        q = np.zeros(12)
+        q[[2, 5]] = -0.5
+        q[2] = -math.pi / 2
+        hb.write(Command(q))
+        shafts[reverse] = chain[3].goal_ticks()
+        assert chain[3].get("goal_position") == 3072
+        assert float(hb.read().joint_pos_rad[2]) == pytest.approx(-math.pi / 2, abs=1e-12)  # reached, read back
+    assert reads[False] == pytest.approx(math.pi / 4, abs=1e-12)
+    assert reads[True] == pytest.approx(-math.pi / 4, abs=1e-12)
+    assert shafts == {False: 3072, True: 1024}
 
 
 def test_a_homing_offset_the_config_was_not_calibrated_with_is_refused():
