@@ -83,16 +83,63 @@ def test_a_trajectory_sample_is_the_interpolation_plus_the_fading_offset_scaled_
         np.testing.assert_allclose(a, ra, rtol=1e-12, atol=1e-12)
 
 
-def test_the_stage_profile_keeps_one_row_per_update_and_every_stage():
+class StepClock:
+    """A clock a test moves by hand: each call returns the time it was last set to."""
+
+    def __init__(self) -> None:
+        self.t_s = 100.0
+
+    def __call__(self) -> float:
+        return self.t_s
+
+
+def test_the_stage_profile_times_each_stage_keeps_the_last_cycles_and_sums_to_the_update():
+    """Cycle c (0..9) spends (c + 1) (k + 1) ms in stage k, and 50 ms between updates (outside them). A ring
+    of 8 keeps cycles 2..9: stage k's times there are (k + 1) x 3..10 ms, so by hand its median and mean are
+    (k + 1) x 6.5 ms and its 99th percentile (numpy's linear rule: rank 0.99 x 7 = 6.93 between 9 and 10)
+    (k + 1) x 9.93 ms. Each row sums to its update's time; the gap between updates is nobody's."""
     from controller.runtime.profile import STAGES, StageProfile
 
     prof = StageProfile(capacity=8)
-    for _ in range(10):
+    clock = StepClock()
+    prof._clock = clock  # the profile's time source (time.perf_counter): moved by hand here
+    for c in range(10):
+        clock.t_s += 0.050  # between updates
         prof.start()
         for k in range(len(STAGES)):
+            clock.t_s += (c + 1) * (k + 1) * 1e-3
             prof.mark(k)
         prof.end()
+    assert prof.count == 10
+    stage_sum = sum(k + 1 for k in range(len(STAGES)))
+    kept = sorted(prof.rows.sum(axis=1))  # cycles 8 and 9 overwrote the rows of cycles 0 and 1
+    assert kept == pytest.approx([(c + 1) * stage_sum * 1e-3 for c in range(2, 10)], rel=1e-9)
     stats = prof.stats()
-    assert prof.count == 10 and list(stats) == list(STAGES)
-    assert all(v["p50_s"] >= 0.0 and v["p99_s"] >= v["p50_s"] for v in stats.values())
+    assert list(stats) == list(STAGES)
+    for k, name in enumerate(STAGES):
+        assert stats[name]["p50_s"] == pytest.approx((k + 1) * 6.5e-3, rel=1e-9), name
+        assert stats[name]["mean_s"] == pytest.approx((k + 1) * 6.5e-3, rel=1e-9), name
+        assert stats[name]["p99_s"] == pytest.approx((k + 1) * 9.93e-3, rel=1e-9), name
 
+
+def test_a_stage_marked_twice_in_a_cycle_adds_both_spans_and_a_new_cycle_starts_from_zero():
+    from controller.runtime.profile import STAGE_INDEX, StageProfile
+
+    prof = StageProfile(capacity=4)
+    clock = StepClock()
+    prof._clock = clock
+    prof.start()
+    clock.t_s += 0.002
+    prof.mark(STAGE_INDEX["grip"])
+    clock.t_s += 0.001
+    prof.mark(STAGE_INDEX["target"])
+    clock.t_s += 0.003
+    prof.mark(STAGE_INDEX["grip"])
+    prof.end()
+    row = prof.rows[0]
+    assert row[STAGE_INDEX["grip"]] == pytest.approx(0.005) and row[STAGE_INDEX["target"]] == pytest.approx(0.001)
+    assert row.sum() == pytest.approx(0.006)
+    for _ in range(4):  # the ring comes round to row 0 again: start() clears it before the cycle adds to it
+        prof.start()
+        prof.end()
+    assert prof.rows[0].sum() == 0.0
