@@ -2,11 +2,16 @@
 
 The reference is the in-process SimBackend built from the same SimSpec: the same command sequence
 must give bit-identical states and the same ground truth.
+
+Every test starts a child process: the module is ``slow``. No test judges how fast anything is: a dead
+or hung child is told apart by what the backend says and by the child's state, and a bounded wait
+(``HANG_GUARD_S``) only turns a hang into a failure.
 """
 
 import os
 import signal
-import time
+import threading
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -16,7 +21,28 @@ from sim.backend import CommandError, ImuParams
 from sim.process import SimProcessBackend, SimSpec
 from sim.world import WorldParams
 
+pytestmark = pytest.mark.slow
+
 PERIOD_S = 0.002
+HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
+
+
+def _raised_within_hang_guard(action: Callable[[], object]) -> BaseException | None:
+    """What ``action`` raised (None if it returned), run in a thread so that a hang is a failure
+    after HANG_GUARD_S rather than a test that never ends."""
+    raised: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            action()
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            raised.append(exc)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    worker.join(HANG_GUARD_S)
+    assert not worker.is_alive(), f"still waiting after the {HANG_GUARD_S:g} s hang guard"
+    return raised[0] if raised else None
 
 
 @pytest.fixture(scope="module")
@@ -121,17 +147,23 @@ def test_a_world_that_cannot_be_built_fails_the_start_with_its_message(spec, tmp
 
 
 def test_a_child_killed_mid_run_is_a_backend_error_not_a_hang(spec):
-    b = SimProcessBackend(spec, reply_timeout_s=3.0)
+    """The child's end of the socket closes as it dies: the parent learns it from that, not from a reply
+    timeout. The timeout is set far beyond the hang guard, so an error within the guard can only have
+    come from the child's exit."""
+    b = SimProcessBackend(spec, reply_timeout_s=10 * HANG_GUARD_S)
     try:
         b.open(PERIOD_S)
         b.write(Command(joint_pos_rad=b.spawn.joint_pos_rad))
         b.read()
         os.kill(b.pid, signal.SIGKILL)
-        t0 = time.monotonic()
-        with pytest.raises(BackendError, match=r"sim process exited with code -9"):
+
+        def next_period() -> None:
             b.write(Command(joint_pos_rad=b.spawn.joint_pos_rad))
             b.read()
-        assert time.monotonic() - t0 < 2.5
+
+        error = _raised_within_hang_guard(next_period)
+        assert isinstance(error, BackendError), error
+        assert "sim process exited with code -9 (killed by SIGKILL)" in str(error)
         with pytest.raises(BackendError, match="exited"):  # and stays an error, at once
             b.read() if b._pending else b.write(Command(joint_pos_rad=b.spawn.joint_pos_rad))
         with pytest.raises(BackendError, match="exited"):
@@ -145,20 +177,22 @@ def test_a_child_killed_mid_run_is_a_backend_error_not_a_hang(spec):
 
 
 def test_a_hung_child_times_out_and_close_still_reaps_it(spec):
+    """A stopped child neither answers nor exits: the read fails by the reply timeout it was given (the
+    message names it), with the child still there; close() then kills it (a stopped process takes no
+    SIGTERM) and reaps it."""
     b = SimProcessBackend(spec, reply_timeout_s=0.5)
     try:
         b.open(PERIOD_S)
         os.kill(b.pid, signal.SIGSTOP)
         b.write(Command(joint_pos_rad=b.spawn.joint_pos_rad))  # sent without waiting
-        t0 = time.monotonic()
-        with pytest.raises(BackendError, match=r"did not answer in 0.5 s"):
+        with pytest.raises(BackendError, match=r"sim process did not answer in 0.5 s \(state\)"):
             b.read()
-        assert time.monotonic() - t0 < 1.5
+        assert b._proc.is_alive() and b._proc.exitcode is None  # a timeout, not an exit
+        with pytest.raises(BackendError, match="did not answer"):  # given up on: no second wait
+            b.write(Command(joint_pos_rad=b.spawn.joint_pos_rad))
     finally:
-        t0 = time.monotonic()
-        b.close()
-        assert time.monotonic() - t0 < 3.0
-    assert not b._proc.is_alive()
+        assert _raised_within_hang_guard(b.close) is None
+    assert not b._proc.is_alive() and b._proc.exitcode == -signal.SIGKILL
 
 
 def test_close_before_open_and_twice_is_safe(spec):
