@@ -1,4 +1,7 @@
-"""Planning off the loop: thread and process workers answer the same requests the same way."""
+"""Planning off the loop: thread and process workers answer the same requests the same way.
+
+The tests with the process worker start a child process: they are ``slow``.
+"""
 
 import functools
 
@@ -12,6 +15,8 @@ from controller.runtime.planner_worker import PlannerWorker, ProcessPlannerWorke
 from .fakes import FakePlanner
 
 DT = 0.005
+HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
+WORKERS = [PlannerWorker, pytest.param(ProcessPlannerWorker, marks=pytest.mark.slow)]
 START = StanceState(np.zeros(3), np.array([0, 0, 0, 1.0]), np.linspace(-0.5, 0.5, 12), np.zeros((4, 3)))
 
 
@@ -24,7 +29,7 @@ class UnknownLimbPlanner(FakePlanner):
         return super().plan(start, limb)
 
 
-@pytest.mark.parametrize("worker_cls", [PlannerWorker, ProcessPlannerWorker])
+@pytest.mark.parametrize("worker_cls", WORKERS)
 def test_a_worker_plans_requested_steps_and_reports_failures(worker_cls):
     worker = worker_cls(functools.partial(UnknownLimbPlanner, DT), deterministic=True)
     worker.start()
@@ -63,16 +68,16 @@ def _exit_at_once():
     os._exit(3)
 
 
+@pytest.mark.slow
 def test_a_planner_process_that_dies_while_starting_is_reported_at_once():
-    import time
+    """Its end is read from its pipe, not waited out: a start-up timeout would say "did not start
+    within 60 s"; the death says so, with the process's exit code."""
     worker = ProcessPlannerWorker(_exit_at_once)
-    t0 = time.monotonic()
-    with pytest.raises(AstroclimbError, match="died while starting"):
-        worker.start()
-    assert time.monotonic() - t0 < 30.0  # not the 120 s start-up timeout
+    with pytest.raises(AstroclimbError, match=r"planner process died while starting \(exit code 3\)"):
+        worker.start(timeout_s=HANG_GUARD_S)
 
 
-@pytest.mark.parametrize("worker_cls", [PlannerWorker, ProcessPlannerWorker])
+@pytest.mark.parametrize("worker_cls", WORKERS)
 def test_waiting_before_the_loop_returns_with_the_plan_or_when_told_to_give_up(worker_cls):
     """A paced walk waits for its first plan before pacing starts (Controller.prepare): the wait ends when
     the answer comes, and at once when a stop is asked for, whatever the timeout."""
