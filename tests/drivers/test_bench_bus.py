@@ -4,6 +4,7 @@ figures, every run finished, the ROBOTIS SDK's cycle beside ours. No assertion o
 from __future__ import annotations
 
 import json
+import os
 import time
 
 import pytest
@@ -12,9 +13,15 @@ from controller.cli import main
 from drivers.dynamixel.bus import STATUS_OVERHEAD, DynamixelBus
 from hil.bench import MeasuredCycle, ideal_chain
 from hil.dynamixel_chain import ChainPort, DynamixelChain, EmulatedServo, register_chain, unregister_chain
+from hil.robotis_sdk import sdk_available
+from tests.emanual import (READ_STATUS_EXAMPLE, STATUS_PACKET_OVERHEAD_BYTES, crc16, sync_read_bytes,
+                           sync_write_bytes)
 
 IDS = list(range(1, 17))
 SYNC_READ = 0x82
+STATE_BYTES = 10  # the cycle's Sync Read block: Present Current 2 + Velocity 4 + Position 4 (126-135)
+needs_sdk = pytest.mark.skipif(not sdk_available(), reason="the ROBOTIS dynamixel-sdk (in the test extra) is not "
+                                                           "installed: pip install -e '.[test]'")
 
 
 def _bench(capsys, *argv: str) -> dict:
@@ -121,6 +128,7 @@ def test_a_silent_servo_is_figures_not_an_abort():
     assert f["late_replies"] == 0 and sum(cyc.io.fresh) == 15
 
 
+@needs_sdk
 def test_the_cli_finishes_with_servos_missing_and_counts_the_sdks_failed_reads(capsys):
     url = register_chain("bench-missing", DynamixelChain([EmulatedServo(i) for i in IDS if i != 7]))
     try:
@@ -129,29 +137,61 @@ def test_the_cli_finishes_with_servos_missing_and_counts_the_sdks_failed_reads(c
     finally:
         unregister_chain("bench-missing")
     assert r["short_reads"] == 4 and r["missing_replies"] == 4 and r["retries"] == 4 and r["timeouts"] == 8
-    if r["sdk"] is not None:  # the SDK installed: its failed reads are counted too, not raised
-        assert r["sdk"]["failed_reads"] == 4 and sum(r["sdk"]["failures"].values()) == 4
+    # the SDK's reads with id 7 silent fail each cycle too: counted by their result text, not raised
+    assert r["sdk"]["failed_reads"] == 4 and sum(r["sdk"]["failures"].values()) == 4
 
 
+@pytest.mark.slow  # a child process serving a wire-timed pty
+@needs_sdk
 def test_emulate_runs_both_clients_on_one_pty_served_by_a_child_process(capsys):
-    r = _bench(capsys, "--emulate", "--baud", "1000000", "--cycles", "20", "--retries", "2")
-    assert r["port"].startswith("/dev/pts/") and r["emulator"]["port"] == r["port"]
-    assert r["emulator"]["pid"] > 0 and r["emulator"]["error"] is None and r["emulator"]["replies"] >= 70
-    for key in ("timeouts", "late_replies", "retries", "short_reads", "missing_replies", "late_wait_s"):
-        assert key in r and r[key] >= 0
-    assert "collisions" in r["emulator"]
-    if r["sdk"] is not None:
-        assert r["cpu_ratio_vs_sdk"] == pytest.approx(r["cpu_per_cycle_s"] / r["sdk"]["cpu_per_cycle_s"])
-        assert r["cpu_ratio_of"] == "cpu_per_cycle_s" and "failed_reads" in r["sdk"]
+    """Ours and the SDK's cycles reach one child emulator on one pty, every byte of them: each client runs
+    20 warm-up cycles (min(50, --cycles), hil.bench.time_cycles) and 20 timed ones, a cycle being a Sync
+    Write of 16 4-byte goals and a Sync Read of 16 servos' 10-byte block. By the e-Manual's packet layout
+    that is at least 2 x 40 x (94 + 30) bytes in and 2 x 40 x 16 status packets of 11 + 10 bytes out (a
+    retry asks again and adds to both). How many replies came late is a figure of the host's load, not
+    judged; the retry rules they follow are."""
+    cycles, retries = 20, 2
+    r = _bench(capsys, "--emulate", "--baud", "1000000", "--cycles", str(cycles), "--retries", str(retries))
+    e = r["emulator"]
+    assert r["port"].startswith("/dev/pts/") and e["port"] == r["port"]
+    assert e["pid"] > 0 and e["pid"] != os.getpid() and e["error"] is None
+    with pytest.raises(ProcessLookupError):  # the child was ended and reaped once the run finished
+        os.kill(e["pid"], 0)
+    both_clients_cycles = 2 * (cycles + cycles)
+    status_bytes = STATUS_PACKET_OVERHEAD_BYTES + STATE_BYTES
+    assert e["rx_bytes"] >= both_clients_cycles * (sync_write_bytes(len(IDS), 4) + sync_read_bytes(len(IDS)))
+    assert e["tx_bytes"] >= both_clients_cycles * len(IDS) * status_bytes
+    assert e["tx_bytes"] % status_bytes == 0  # whole status packets only
+    assert e["replies"] >= both_clients_cycles  # every Sync Read request was answered
+    assert r["cycles"] == cycles and r["bus"]["retries"] == retries
+    # our figures follow the bus's retry budget: at most `retries` re-asks a cycle, only for missing servos
+    assert 0 <= r["retries"] <= retries * cycles and r["retries"] <= r["timeouts"]
+    assert 0 <= r["short_reads"] <= cycles
+    assert r["short_reads"] <= r["missing_replies"] <= len(IDS) * r["short_reads"]
+    sdk = r["sdk"]
+    assert 0 <= sdk["failed_reads"] <= cycles and sum(sdk["failures"].values()) == sdk["failed_reads"]
+    assert r["cpu_ratio_of"] == "cpu_per_cycle_s"
+    assert r["cpu_ratio_vs_sdk"] == pytest.approx(r["cpu_per_cycle_s"] / sdk["cpu_per_cycle_s"])
 
 
+@needs_sdk
 def test_in_memory_the_ratio_compares_the_drivers_without_the_emulated_servos(capsys):
     r = _bench(capsys, "--cycles", "20")
-    if r["sdk"] is None:
-        pytest.skip("dynamixel-sdk not installed")
     assert r["cpu_ratio_of"] == "driver_cpu_per_cycle_s"
     assert r["cpu_ratio_vs_sdk"] == pytest.approx(r["driver_cpu_per_cycle_s"] / r["sdk"]["driver_cpu_per_cycle_s"])
+    assert r["driver_cpu_per_cycle_s"] == pytest.approx(r["cpu_per_cycle_s"] - r["device_cpu_per_cycle_s"])
 
 
-def test_reply_size_matches_the_status_packet():
-    assert MeasuredCycle(DynamixelBus(ChainPort(ideal_chain(IDS))), IDS).reply_bytes == STATUS_OVERHEAD + 10
+def test_a_reply_is_counted_at_the_status_packets_size_in_the_e_manual():
+    """A status packet is header 3 + reserved 1 + ID 1 + length 2 + instruction 1 + error 1 + CRC 2 = 11
+    bytes around its data (the e-Manual's Read example: 4 bytes of data, 15 in all); the cycle's reply
+    for its 10-byte block is 21 bytes, and the bus waits for that many per servo."""
+    assert STATUS_PACKET_OVERHEAD_BYTES == 11 and len(READ_STATUS_EXAMPLE) == 11 + 4
+    assert STATUS_OVERHEAD == STATUS_PACKET_OVERHEAD_BYTES
+    assert MeasuredCycle(DynamixelBus(ChainPort(ideal_chain(IDS))), IDS).reply_bytes == 11 + STATE_BYTES
+    # and the emulated servo's answer to that Sync Read is that size, servo by servo
+    chain = ideal_chain([1])
+    request = bytes.fromhex("FF FF FD 00 FE 08 00 82 7E 00 0A 00 01")  # Sync Read 126+10 from id 1, then CRC
+    reply = chain.process(request + crc16(request).to_bytes(2, "little"))
+    assert len(reply) == 11 + STATE_BYTES and reply[:4] == bytes.fromhex("FF FF FD 00") and reply[7] == 0x55
+
