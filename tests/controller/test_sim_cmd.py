@@ -4,11 +4,15 @@ import argparse
 import json
 import subprocess
 import sys
+from dataclasses import dataclass
 
+import numpy as np
 import pytest
 
 from controller.cli.sim_cmd import simulate
 from controller.config import load_config
+
+pytestmark = pytest.mark.slow  # every test here walks, or starts the command line as a subprocess
 
 KEYS = ("planner", "terrain_seed", "sim_time_s", "steps_completed", "distance_m", "speed_m_s", "detachments",
         "max_contact_force_n", "min_gia_margin", "monitor_events", "loop")
@@ -21,9 +25,62 @@ def sim_args(**over):
     return argparse.Namespace(**a)
 
 
+# what a summary measures of this machine (planning and loop wall time): the rest of it follows from the walk
+WALL_CLOCK_KEYS = ("plan_wall_median_s", "plan_wall_max_s")
+LOOP_WALK_KEYS = ("rate_hz", "cycles")  # the rest of "loop" is the loop's timing on this machine
+
+
+@dataclass
+class RecordedWalk:
+    """A walk's summary, what each cycle read and commanded, and the world's truth at every period."""
+
+    summary: dict
+    cycles: dict[str, np.ndarray]
+    truth: dict[str, np.ndarray]
+
+
+def recorded_walk(**over) -> RecordedWalk:
+    rows: dict[str, list] = {k: [] for k in ("k", "t_s", "joint_pos_rad", "joint_vel_rad_s", "joint_effort_nm",
+                                             "imu_lin_acc_m_s2", "imu_ang_vel_rad_s", "grippers", "faults",
+                                             "valid", "cmd_joint_pos_rad", "cmd_joint_vel_rad_s",
+                                             "cmd_grippers", "cmd_torque_on")}
+
+    def on_cycle(k, state, command):  # copies: a backend may reuse its arrays from one cycle to the next
+        rows["k"].append(k)
+        rows["t_s"].append(state.t_s)
+        rows["joint_pos_rad"].append(np.array(state.joint_pos_rad))
+        rows["joint_vel_rad_s"].append(np.array(state.joint_vel_rad_s))
+        rows["joint_effort_nm"].append(np.array(state.joint_effort_nm))
+        rows["imu_lin_acc_m_s2"].append(np.array(state.imu.linear_acc_m_s2))
+        rows["imu_ang_vel_rad_s"].append(np.array(state.imu.angular_vel_rad_s))
+        rows["grippers"].append([g.value for g in state.grippers])
+        rows["faults"].append(repr(state.faults))
+        rows["valid"].append(state.valid)
+        rows["cmd_joint_pos_rad"].append(np.array(command.joint_pos_rad))
+        rows["cmd_joint_vel_rad_s"].append(np.array(command.joint_vel_rad_s))
+        rows["cmd_grippers"].append([g.value for g in command.grippers])
+        rows["cmd_torque_on"].append(command.torque_on)
+
+    truths = []
+    summary = simulate(load_config(), sim_args(**over), on_cycle=on_cycle, on_truth=truths.append)
+    return RecordedWalk(summary, {k: np.array(v) for k, v in rows.items()}, truths[0].arrays())
+
+
+def walk_part(summary: dict) -> str:
+    """The summary less what it measures of this machine, as JSON (exact floats; NaN equal to NaN)."""
+    out = {k: v for k, v in summary.items() if k not in WALL_CLOCK_KEYS}
+    out["loop"] = {k: summary["loop"][k] for k in LOOP_WALK_KEYS}
+    return json.dumps(out, sort_keys=True)
+
+
 @pytest.fixture(scope="module")
-def ramp_cycle():
-    return simulate(load_config(), sim_args())
+def ramp_walk():
+    return recorded_walk()
+
+
+@pytest.fixture(scope="module")
+def ramp_cycle(ramp_walk):
+    return ramp_walk.summary
 
 
 def test_ramp_walks_one_cycle_without_losing_a_gripper(ramp_cycle):
@@ -47,12 +104,29 @@ def test_the_summary_has_the_documented_keys(ramp_cycle):
     json.dumps(ramp_cycle)  # plain data throughout
 
 
-def test_the_same_seed_replays_bit_for_bit(ramp_cycle):
-    """Lockstep physics and plans waited for in virtual time: a run does not depend on machine load."""
-    again = simulate(load_config(), sim_args())
-    assert again["transitions"] == ramp_cycle["transitions"]
-    assert again["max_contact_force_n"] == ramp_cycle["max_contact_force_n"]
-    assert again["min_gia_margin"] == ramp_cycle["min_gia_margin"]
+def test_the_same_seed_replays_bit_for_bit(ramp_walk):
+    """Lockstep physics and plans waited for in virtual time (controller.runtime.planner_worker: "replays
+    bit for bit"): a run does not depend on machine load. Every cycle's reading and command, the world's
+    true state at every period and the whole summary, less its wall-clock figures, are equal to the bit."""
+    again = recorded_walk()
+    assert walk_part(again.summary) == walk_part(ramp_walk.summary)
+    assert set(again.cycles) == set(ramp_walk.cycles) and len(again.cycles["k"]) == ramp_walk.summary["loop"]["cycles"]
+    for key, first in ramp_walk.cycles.items():
+        np.testing.assert_array_equal(again.cycles[key], first, err_msg=f"per cycle: {key}", strict=True)
+    assert set(again.truth) == set(ramp_walk.truth)
+    for key, first in ramp_walk.truth.items():
+        np.testing.assert_array_equal(again.truth[key], first, err_msg=f"truth: {key}", strict=True)
+
+
+def test_the_replay_check_would_see_one_differing_bit(ramp_walk):
+    """The comparison above is exact: the smallest change to one float of the summary shows."""
+    changed = json.loads(json.dumps(ramp_walk.summary))
+    changed["min_gia_margin"] = float(np.nextafter(changed["min_gia_margin"], 1.0))
+    assert walk_part(changed) != walk_part(ramp_walk.summary)
+    changed = json.loads(json.dumps(ramp_walk.summary))
+    changed["loop"]["compute_p99_s"] *= 2  # this machine's timing is not part of the walk
+    changed["plan_wall_max_s"] *= 2
+    assert walk_part(changed) == walk_part(ramp_walk.summary)
 
 
 def test_bad_flags_are_one_clear_error_line():
