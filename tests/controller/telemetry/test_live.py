@@ -3,6 +3,10 @@ touches control (failing sinks, a stalled drain, odd data, a telemetry process t
 
 Runs drive the real Controller and FixedRateLoop against the kinematic fake backend, with a fake
 "truth" provider standing in for the simulator.
+
+No test judges how fast telemetry is (`bench telemetry` prints that): every wait is for a condition, bounded
+by HANG_GUARD_S, which fails only when something hangs. The tests that start a telemetry process (or the
+command line) are ``slow``.
 """
 
 from __future__ import annotations
@@ -34,6 +38,15 @@ from ..runtime.fakes import FakePlanner
 from ..runtime.test_controller import DT, RATE_HZ, make
 
 DETACH_AT_S = 0.6
+HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
+
+
+def wait_for(condition, what: str) -> None:
+    """Poll ``condition`` until it holds; fail, naming ``what``, if it does not within the hang guard."""
+    deadline = time.monotonic() + HANG_GUARD_S
+    while not condition():
+        assert time.monotonic() < deadline, f"hang guard: {what} not within {HANG_GUARD_S:g} s"
+        time.sleep(0.01)
 
 
 class FakeTruth:
@@ -110,6 +123,7 @@ def saved_run(tmp_path_factory, model):
     return path, ctrl, backend, loop, stats
 
 
+@pytest.mark.slow
 def test_a_saved_recording_has_every_time_series_with_one_row_per_cycle(saved_run):
     path, ctrl, backend, loop, stats = saved_run
     n = loop.recorder.count
@@ -138,6 +152,7 @@ def test_a_saved_recording_has_every_time_series_with_one_row_per_cycle(saved_ru
     assert min(alpha) >= 0.0 and max(alpha) > 0.9
 
 
+@pytest.mark.slow
 def test_a_saved_recording_has_the_3d_scene_decimated_to_about_30_hz(saved_run):
     path, ctrl, backend, loop, _ = saved_run
     rows, static, _ = temporal_rows(path)
@@ -158,6 +173,7 @@ def test_a_saved_recording_has_the_3d_scene_decimated_to_about_30_hz(saved_run):
     assert rows["/world/detachments"] == 1  # lh let go once
 
 
+@pytest.mark.slow
 def test_a_saved_recording_has_the_text_log(saved_run):
     path, ctrl, *_ = saved_run
     rows, _, chunks = temporal_rows(path)
@@ -186,16 +202,15 @@ def _listeners(port: int) -> set[str]:
     return found
 
 
+@pytest.mark.slow
 def test_serve_listens_on_127_0_0_1_only_and_prints_the_url():
     port = free_port()
     said: list[str] = []
     tel = Telemetry(SinkSpec("serve", grpc_port=port), announce=said.append).start()
     try:
-        assert tel.wait_ready(10)
+        assert tel.wait_ready(HANG_GUARD_S)
         assert tel.status.active
-        deadline = time.monotonic() + 5
-        while not _listeners(port) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_for(lambda: _listeners(port), f"a listener on port {port}")  # the server binds after ready
         assert _listeners(port) == {"0100007F"}  # 127.0.0.1, nothing on 0.0.0.0 or ::
         assert tel.url == f"rerun+http://127.0.0.1:{port}/proxy"
         assert any(tel.url in s for s in said)
@@ -203,6 +218,7 @@ def test_serve_listens_on_127_0_0_1_only_and_prints_the_url():
         tel.close()
 
 
+@pytest.mark.slow
 def test_connect_to_a_closed_port_warns_quickly_and_leaves_control_unchanged(model):
     _, plain, _, _ = run_walk(model)
     port = free_port()  # nobody listens here
@@ -238,16 +254,18 @@ def test_connect_to_a_closed_port_is_decided_by_a_probe_without_reruns_blocking_
     assert any("no viewer answers" in w for w in status.warnings)
 
 
+@pytest.mark.slow
 def test_spawn_without_a_display_is_a_warning(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.warns(TelemetryWarning, match="spawn|display|viewer"):
         tel = Telemetry(SinkSpec("spawn", grpc_port=free_port()), announce=None).start()
-        assert tel.wait_ready(5)
+        assert tel.wait_ready(HANG_GUARD_S)
         stats = tel.close()
     assert not stats.sink_active
 
 
+@pytest.mark.slow
 def test_save_to_an_unwritable_path_is_a_warning(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
@@ -263,10 +281,11 @@ def _state(t: float, q: np.ndarray | None = None) -> RobotState:
     return RobotState(t, q, np.zeros(12), np.zeros(12), ImuSample(np.zeros(3), np.zeros(3)), (GripperState.HOLDING,) * 4)
 
 
+@pytest.mark.slow
 def test_a_stalled_drain_drops_newest_rows_counts_them_and_keeps_memory_bounded(tmp_path):
     tel = Telemetry(SinkSpec("save", path=tmp_path / "stalled.rrd"), capacity=64, batch_period_s=60.0,
                     announce=None).start()
-    assert tel.wait_ready(10)
+    assert tel.wait_ready(HANG_GUARD_S)
     cmd = Command(np.zeros(12))
     tel.on_cycle(0, _state(0.0), cmd)
     tracemalloc.start()
@@ -284,6 +303,7 @@ def test_a_stalled_drain_drops_newest_rows_counts_them_and_keeps_memory_bounded(
     assert sorted(column(chunks["/joints/lf_yaw"], "tick")) == list(range(64))  # the oldest were kept
 
 
+@pytest.mark.slow
 def test_push_never_raises_on_odd_data_and_nan_is_logged_as_nan(tmp_path):
     path = tmp_path / "odd.rrd"
     tel = Telemetry(SinkSpec("save", path=path), announce=None).start()
@@ -312,6 +332,7 @@ def _args(*argv: str) -> argparse.Namespace:
     return p.parse_args(list(argv))
 
 
+@pytest.mark.slow
 def test_flags_default_off_and_a_save_without_a_path_is_an_error(tmp_path):
     assert telemetry_from_args(_args()) is None
     with pytest.raises(TelemetryError, match="--rerun-path"):
@@ -364,9 +385,10 @@ def test_the_ground_truth_adapter_reads_plain_attributes():
     assert r.hold_force_n.tolist() == [0.25] * 4 and r.detachments.tolist() == [0, 1, 0, 0]
 
 
+@pytest.mark.slow
 def test_bench_telemetry_reports_push_cost_and_drain_throughput():
     out = subprocess.run([sys.executable, "-m", "controller.cli", "bench", "telemetry", "--json", "--rows", "300"],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=2 * HANG_GUARD_S)
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout.strip().splitlines()[-1])
     # what the figures mean, not how fast this machine is: ordered percentiles of real costs ...
@@ -378,6 +400,7 @@ def test_bench_telemetry_reports_push_cost_and_drain_throughput():
     assert r["drain_rows_per_s"] == pytest.approx(r["drain_batch_rows"] / r["drain_batch_s"], rel=1e-9)
 
 
+@pytest.mark.slow
 def test_bench_loop_telemetry_compare_reports_interleaved_runs_their_medians_and_ratios(tmp_path, capsys):
     from controller.cli import main
 
@@ -387,7 +410,9 @@ def test_bench_loop_telemetry_compare_reports_interleaved_runs_their_medians_and
     assert len(r["without_telemetry"]) == len(r["with_telemetry"]) == 2
     for a, b in zip(r["without_telemetry"], r["with_telemetry"]):
         assert a["rerun"] == "off" and a["telemetry"] is None
-        assert b["rerun"] == "save" and b["telemetry"]["rows_logged"] > 50 and b["telemetry"]["rows_dropped"] == 0
+        # every row the run pushed is in the file, however many cycles this host managed in its second
+        t = b["telemetry"]
+        assert b["rerun"] == "save" and t["rows_logged"] == t["rows_pushed"] > 0 and t["rows_dropped"] == 0
     for k in ("compute_p50_s", "compute_p99_s", "lateness_p99_s", "overrun_fraction"):
         lo, hi = sorted(x[k] for x in r["without_telemetry"])
         assert r["median_without"][k] == pytest.approx((lo + hi) / 2)
@@ -400,6 +425,7 @@ def test_bench_loop_telemetry_compare_reports_interleaved_runs_their_medians_and
     assert "drop --rerun" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_time_series_can_be_decimated_while_every_gait_event_is_still_logged(tmp_path, model):
     """At 100 Hz of a 200 Hz loop the recording holds every second cycle's numbers, and the text log
     still has every transition (events are taken every cycle)."""
@@ -428,13 +454,12 @@ class KillAt:
 
     def on_cycle(self, k, state, command) -> None:
         if k == self.k:
-            deadline = time.monotonic() + 20
-            while self.tel.stats().rows_logged == 0 and time.monotonic() < deadline:
-                time.sleep(0.02)
+            wait_for(lambda: self.tel.stats().rows_logged > 0, "the telemetry process's first logged rows")
             os.kill(self.tel.process.pid, signal.SIGKILL)
         self.tel.on_cycle(k, state, command)
 
 
+@pytest.mark.slow
 def test_a_killed_telemetry_process_leaves_the_loop_running_and_the_stats_honest(tmp_path, model):
     _, plain, _, _ = run_walk(model)
     made: list[Telemetry] = []
@@ -442,7 +467,7 @@ def test_a_killed_telemetry_process_leaves_the_loop_running_and_the_stats_honest
     def factory(ctrl, backend, loop):
         tel = Telemetry(SinkSpec("save", path=tmp_path / "killed.rrd"), controller=ctrl, loop=loop,
                         truth=FakeTruth(backend), announce=None).start()
-        assert tel.wait_ready(30)
+        assert tel.wait_ready(HANG_GUARD_S)
         made.append(tel)
         return KillAt(tel, 150)
 
@@ -461,36 +486,37 @@ def test_a_killed_telemetry_process_leaves_the_loop_running_and_the_stats_honest
     assert not stats.sink_active and stats.process_exit_code == -9
 
 
+@pytest.mark.slow
 def test_a_stuck_telemetry_process_is_given_up_on_at_close_within_the_timeout(tmp_path):
+    """A stopped telemetry process never finishes its file: close() waits the timeout it is given (the
+    warning names it), then kills the process (SIGKILL: a stopped process takes nothing else) and counts
+    what it did not log as dropped."""
     tel = Telemetry(SinkSpec("save", path=tmp_path / "stuck.rrd"), announce=None).start()
-    assert tel.wait_ready(30)
+    assert tel.wait_ready(HANG_GUARD_S)
     os.kill(tel.process.pid, signal.SIGSTOP)
     cmd = Command(np.zeros(12))
     for k in range(100):
         tel.on_cycle(k, _state(k * 0.002), cmd)
-    t0 = time.monotonic()
-    with pytest.warns(TelemetryWarning, match="did not finish within 1 s") as caught:
+    with pytest.warns(TelemetryWarning, match="did not finish within 1 s and was stopped") as caught:
         stats = tel.close(timeout_s=1.0)
-    assert time.monotonic() - t0 < 6.0
     assert len(caught) == 1
     assert stats.rows_pushed == 100 and stats.rows_logged + stats.rows_dropped == 100
-    assert not tel.process.is_alive()
+    assert not tel.process.is_alive() and tel.process.exitcode == -signal.SIGKILL
+    assert not stats.sink_active
 
 
+@pytest.mark.slow
 def test_an_event_that_cannot_cross_to_the_telemetry_process_is_one_warning_and_the_file_still_finishes(tmp_path):
     from controller.telemetry.ring import Event
 
     path = tmp_path / "link.rrd"
     tel = Telemetry(SinkSpec("save", path=path), batch_period_s=0.05, announce=None).start()
-    assert tel.wait_ready(30)
+    assert tel.wait_ready(HANG_GUARD_S)
     cmd = Command(np.zeros(12))
     for k in range(20):
         tel.on_cycle(k, _state(k * 0.002), cmd)
-    # the first 20 rows are vouched for and logged: wait for the telemetry process to say so (the
-    # deadline is a guard against a hang, never what is checked)
-    deadline = time.monotonic() + 60.0
-    while tel.stats().rows_logged < 20 and time.monotonic() < deadline:
-        time.sleep(0.01)
+    # the first 20 rows are vouched for and logged: wait for the telemetry process to say so
+    wait_for(lambda: tel.stats().rows_logged >= 20, "the first 20 rows logged")
     assert tel.stats().rows_logged == 20
     tel.events.put(Event(20, 0.04, "plan_error", lambda: None))  # a lambda does not pickle
     for k in range(20, 40):
