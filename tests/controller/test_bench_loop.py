@@ -1,15 +1,20 @@
 """`astroclimb bench loop`: the controller paced to wall-clock, the simulated world in its own process.
 
-What is checked holds on any machine, however loaded: the loop runs at most one cycle per deadline (a
-late cycle skips the deadlines it missed, so a slow machine runs fewer), a paced run of N deadlines
-takes at least N - 1 periods of wall-clock, and a command sent to a world in its own process costs less
-than one that steps the physics in the loop's thread (both measured on the same machine, medians).
-How fast this machine is, is what the bench reports, not what a test asserts.
+How fast this machine is, is what the bench prints, not what a test asserts. What is checked holds on
+any machine, however loaded: the figures of a real run say what a paced loop is (at most one cycle per
+deadline, an overrun skipping the deadlines it missed, every overrun classified once, each wake-up's
+lateness measured); why the world's process makes the loop's write cheap is checked as a condition (a
+write returns while that process is stopped); and what the bench reports of the host is checked with
+snapshots and a walk given by hand. Pacing itself, on a clock moved by hand, is tests/controller/runtime/
+test_loop.py's. The tests that run the bench or a world process are ``slow``.
 """
 
 import contextlib
 import io
 import json
+import os
+import signal
+from pathlib import Path
 
 import pytest
 
@@ -34,31 +39,63 @@ def runs():
 
 
 def _paced(r):
+    """The figures of one paced run of DEADLINES deadlines, by what pacing means, not by how fast."""
     assert r["rate_hz"] == RATE_HZ
-    assert 1 <= r["cycles"] <= DEADLINES  # never more than one cycle per deadline
-    assert 0 <= r["overruns"] <= r["cycles"]
-    assert r["seconds"] >= (DEADLINES - 1) / RATE_HZ  # paced: waited for its deadlines, however fast
-    for key in ("compute_p50_s", "compute_p99_s", "lateness_p99_s", "overrun_fraction", "read_p50_s", "write_p50_s"):
-        assert r[key] >= 0.0
+    # a cycle per deadline at most: an overrun skips at least the next deadline, and the run ends at the
+    # first cycle that reaches DEADLINES (so its own overrun, if any, is the one that may pass it)
+    assert r["cycles"] >= 1 and r["cycles"] + r["overruns"] <= DEADLINES + 1
+    assert r["overrun_fraction"] == r["overruns"] / r["cycles"]
+    assert sum(r["overrun_causes"].values()) == r["overruns"]  # each overrun has one cause
+    assert r["lateness_p99_s"] > 0.0  # paced: each wake-up after its deadline is measured (lockstep records 0)
     assert r["compute_p50_s"] <= r["compute_p99_s"] <= r["compute_max_s"]
+    assert r["read_p50_s"] > 0.0 and r["write_p50_s"] > 0.0  # the backend's calls were timed
 
 
+@pytest.mark.slow
 def test_bench_loop_runs_the_world_in_its_own_process(runs):
     r = runs["process"]
     assert r["sim_process"] is True and r["truth_every"] == 1
     _paced(r)
 
 
+@pytest.mark.slow
 def test_bench_loop_can_step_the_world_in_the_loops_thread_for_comparison(runs):
     r = runs["in_process"]
     assert r["sim_process"] is False and r["truth_every"] == 10
     _paced(r)
 
 
-def test_sending_a_command_to_the_world_process_does_not_step_the_physics(runs):
-    """In its own process the world steps while the loop sleeps: the loop's write only sends. In the
-    loop's thread the write is the physics step."""
-    assert runs["process"]["write_p50_s"] < runs["in_process"]["write_p50_s"]
+@pytest.mark.slow
+def test_a_write_to_the_world_in_its_own_process_only_sends_while_in_the_loops_thread_it_is_the_physics():
+    """Why the two runs' write p50 differ (the bench prints both): with the world's process stopped, a
+    write still returns (a write that stepped the physics would wait for it, and fail after the reply
+    timeout), and the period it sent arrives once the process runs again; in the loop's thread the write
+    returns with the world one control period further."""
+    from controller.backend import Command
+    from controller.cli.sim_setup import build_sim
+    from controller.config import load_config
+
+    cfg = load_config()
+    period_s = 1.0 / RATE_HZ
+    remote = build_sim(cfg, process=True).backend
+    try:
+        start = remote.open(period_s)
+        os.kill(remote.pid, signal.SIGSTOP)
+        try:
+            remote.write(Command(start.joint_pos_rad))  # returns: nothing here waits for the stopped physics
+        finally:
+            os.kill(remote.pid, signal.SIGCONT)
+        assert remote.read().t_s == pytest.approx(period_s)
+    finally:
+        remote.close()
+    local = build_sim(cfg, process=False)
+    try:
+        start = local.backend.open(period_s)
+        assert local.world.t_s == start.t_s == 0.0
+        local.backend.write(Command(start.joint_pos_rad))
+        assert local.world.t_s == pytest.approx(period_s)  # the write was the physics period
+    finally:
+        local.backend.close()
 
 
 def test_bench_loop_refuses_a_bad_truth_interval(capsys):
@@ -66,11 +103,53 @@ def test_bench_loop_refuses_a_bad_truth_interval(capsys):
     assert "--truth-every" in capsys.readouterr().err
 
 
-def test_bench_loop_reports_what_the_host_did(runs):
-    """steal over the run from /proc/stat (None off Linux) and the machine probe `bench plan` prints."""
+@pytest.mark.slow
+def test_bench_loop_reads_the_hosts_steal_from_proc_stat(runs):
+    """A real run on Linux: steal is a fraction read from /proc/stat, and the probe was taken."""
+    if not Path("/proc/stat").is_file():
+        pytest.skip("no /proc/stat on this host: steal is None by design")
     for r in runs.values():
-        assert r["steal_fraction"] is None or 0.0 <= r["steal_fraction"] <= 1.0
+        assert isinstance(r["steal_fraction"], float) and 0.0 <= r["steal_fraction"] <= 1.0
         assert r["machine_probe_s"] > 0.0
+
+
+def test_bench_loop_reports_the_steal_between_snapshots_around_the_walk_and_the_probe_before_it(monkeypatch, capsys):
+    """The host's figures, with the snapshots, the probe and the walk given by hand: the probe before
+    anything runs, a /proc/stat snapshot either side of the walk, their steal share (50 of 1000 ticks:
+    0.05) and the walk's own loop figures reported as they came."""
+    from controller.cli import host_probe, sim_cmd
+
+    happened: list[str] = []
+    snapshots = iter([host_probe.parse_cpu_times(PROC_STAT_BEFORE), host_probe.parse_cpu_times(PROC_STAT_AFTER)])
+
+    def read_cpu_times(*_):
+        happened.append("snapshot")
+        return next(snapshots)
+
+    def machine_probe_s():
+        happened.append("probe")
+        return 4.2e-3
+
+    loop = {"rate_hz": RATE_HZ, "cycles": 480, "overruns": 12, "compute_p50_s": 1e-4, "compute_p99_s": 2e-4,
+            "compute_max_s": 3e-4, "lateness_p99_s": 5e-5, "read_p50_s": 2e-5, "write_p50_s": 1e-5, "wall_s": 1.02,
+            "handoff_p50_s": 1e-6, "handoff_p99_s": 2e-6, "overrun_causes": {"late_wake": 12}, "overrun_cycles": []}
+
+    def simulate(cfg, args, **kwargs):
+        happened.append("walk")
+        assert args.realtime and kwargs["max_s"] == SECONDS  # paced to wall-clock, for --seconds
+        return {"loop": loop, "sim_process": True, "steps_completed": 0, "telemetry": None, "warnings": [],
+                "stages": None}
+
+    monkeypatch.setattr(host_probe, "read_cpu_times", read_cpu_times)
+    monkeypatch.setattr(host_probe, "machine_probe_s", machine_probe_s)
+    monkeypatch.setattr(sim_cmd, "simulate", simulate)
+    assert main(["bench", "loop", "--json", "--seconds", str(SECONDS)]) == 0
+    r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert happened == ["probe", "snapshot", "walk", "snapshot"]
+    assert r["steal_fraction"] == pytest.approx(0.05) and r["machine_probe_s"] == 4.2e-3
+    assert (r["cycles"], r["overruns"], r["seconds"]) == (480, 12, 1.02)
+    assert r["overrun_fraction"] == 12 / 480 and r["overrun_causes"] == {"late_wake": 12}
+    assert (r["read_p50_s"], r["write_p50_s"], r["lateness_p99_s"]) == (2e-5, 1e-5, 5e-5)
 
 
 # two snapshots of a host's /proc/stat, 1000 ticks apart, 50 of them stolen by the hypervisor
