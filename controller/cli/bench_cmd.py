@@ -12,6 +12,7 @@ BENCHES: tuple[str, ...] = (
     "controller.cli.bench_plan",
     "controller.cli.bench_telemetry",
     "controller.cli.bench_loop",
+    "controller.cli.bench_soak",
 )
 
 

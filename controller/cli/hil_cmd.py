@@ -122,12 +122,14 @@ class FaultLog:
 
 
 def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float | None = None,
-             make_telemetry: Any = None) -> dict[str, Any]:
+             make_telemetry: Any = None, terrain: Any = None, spawn_xy_m: tuple[float, float] = (0.0, 0.0),
+             planner_process: bool | None = None) -> dict[str, Any]:
     """One walk through the emulators for the parsed flags; returns the JSON summary (sim's, plus ``hil``).
 
     ``max_s`` caps the walk's sim time (tests walk a few seconds of it). ``make_telemetry``: a
     :class:`~controller.cli.telemetry_args.TelemetryMaker` the caller lingers on (default: the flags',
-    which stops serving with the walk)."""
+    which stops serving with the walk). ``terrain``, ``spawn_xy_m`` and ``planner_process`` are as for
+    :func:`controller.cli.sim_cmd.simulate` (the soak benchmark walks a terrain sized to its walk)."""
     from controller.cli.sim_cmd import check_sim_args, truth_summary
     from controller.cli.telemetry_args import telemetry_maker
     from controller.cli.sim_setup import build_sim
@@ -144,7 +146,8 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     if maker is None:
         maker = own_maker = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
-    rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst),
+    rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
+                             terrain=terrain, spawn_xy_m=spawn_xy_m),
               rate_hz=rate, faults=faults)
     log = FaultLog()
     steps = 4 * args.cycles
@@ -170,7 +173,7 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
                               steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=cycle,
                               max_s=max_s or walk_time_limit_s(cfg, steps),
                               progress=not args.quiet, make_telemetry=maker,
-                              on_loop_end=backend.close,
+                              on_loop_end=backend.close, planner_process=planner_process,
                               telemetry_context={"terrain": rig.sim.terrain, "truth": rig.sim.truth,
                                                  "mass_kg": model.total_mass_kg})
         finally:

@@ -52,7 +52,9 @@ def check_sim_args(args: argparse.Namespace) -> None:
 
 def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=None,
              on_truth=None, *, max_s: float | None = None, truth_every: int = 1, spin_s: float | None = None,
-             realtime_os: bool = False, sim_process: bool | None = None, profile=None) -> dict[str, Any]:
+             realtime_os: bool = False, sim_process: bool | None = None, profile=None,
+             terrain: Any = None, spawn_xy_m: tuple[float, float] = (0.0, 0.0),
+             planner_process: bool | None = None, on_setup=None) -> dict[str, Any]:
     """Run one simulated walk for the parsed flags; returns the JSON summary.
 
     Telemetry follows the ``--rerun`` flags unless ``make_telemetry`` is given. ``on_truth(truth)``, if
@@ -61,6 +63,10 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     a time cap, ground truth every ``truth_every`` periods, the loop's spin window, OS real-time setup.
     ``sim_process`` hosts the world in its own process (default: when paced to wall-clock, so the
     physics runs on another core while the loop sleeps; unpaced, the loop waits for the physics anyway).
+    ``terrain`` (a height map) and ``spawn_xy_m`` replace the generated terrain and the spawn at (0, 0);
+    ``planner_process`` plans in another process (:func:`controller.cli.walk.run_walk`); ``on_setup(setup)``
+    is called with the built :class:`controller.cli.sim_setup.SimSetup` before the walk starts (the soak
+    benchmark reads the world's process from it).
     """
     from controller.cli.fault_args import faults_of
     from controller.cli.sim_setup import build_sim
@@ -83,21 +89,24 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     if sim_process is None:
         sim_process = bool(args.realtime)
     # under realtime_os the loop runs SCHED_FIFO (priority 50); the world's process just below it
-    setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                      truth_every=truth_every, process=sim_process, rt_priority=40 if realtime_os else None,
-                      faults=faults)
+    setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst, terrain=terrain,
+                      spawn_xy_m=spawn_xy_m, truth_every=truth_every, process=sim_process,
+                      rt_priority=40 if realtime_os else None, faults=faults)
     backend = setup.backend
     steps = 4 * args.cycles
     try:
         spawn = setup.spawn
         model = RobotModel(cfg.urdf_path)
         initial = stance_from_joints(model, spawn.joint_pos_rad, spawn.base_pos_m, spawn.base_quat_xyzw)
+        if on_setup is not None:
+            on_setup(setup)
         backend.open(1.0 / rate)
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate),
                           steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=on_cycle,
                           max_s=max_s or walk_time_limit_s(cfg, steps),
                           progress=not args.quiet, make_telemetry=make_telemetry,
                           spin_s=spin_s, realtime_os=realtime_os, profile=profile,
+                          planner_process=planner_process,
                           telemetry_context={"terrain": setup.terrain, "truth": setup.truth,
                                              "mass_kg": model.total_mass_kg})
     finally:

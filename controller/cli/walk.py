@@ -83,7 +83,7 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
              make_telemetry: Callable[..., object] | None = None,
              telemetry_context: dict | None = None, on_loop_end: Callable[[], None] | None = None,
              profile: StageProfile | None = None,
-             spin_s: float | None = None) -> WalkResult:
+             spin_s: float | None = None, planner_process: bool | None = None) -> WalkResult:
     """Drive ``steps`` gait steps from ``initial`` on an opened ``backend``; returns when done or held.
 
     ``make_telemetry(controller=, loop=, **telemetry_context)`` may return an object with ``on_cycle``
@@ -92,6 +92,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     backend's ``[hardware] on_exit``). ``on_loop_end`` (e.g. the backend's close) runs the moment the
     loop stops, however it stops, before the planner and telemetry are shut down: those take seconds,
     and a robot whose host falls silent that long has its Bus Watchdogs fire instead of its exit state.
+    ``planner_process`` plans in another process (default: when paced); unpaced against a lockstep backend
+    the loop still waits for each plan, so the walk is the same as with a planning thread.
     """
     model = RobotModel(cfg.urdf_path)
     params = controller_params(cfg, model, steps, rate_hz=rate_hz)
@@ -99,8 +101,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     # against a lockstep simulator run as fast as it goes, time is virtual: waiting for a plan costs no
     # deadline and keeps runs reproducible (a thread is enough). Paced to wall-clock (or on hardware)
     # the loop never waits, and plans in another process so planning never delays a wake-up.
-    if paced:
-        worker = ProcessPlannerWorker(make_planner, deterministic=False)
+    if paced if planner_process is None else planner_process:
+        worker = ProcessPlannerWorker(make_planner, deterministic=not paced and backend.lockstep)
     else:
         worker = PlannerWorker(make_planner, deterministic=backend.lockstep)
     worker.start()
