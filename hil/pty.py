@@ -169,7 +169,7 @@ class WireDevice:
         raise NotImplementedError
 
     def feed(self, data: bytes, t_s: float) -> None:
-        """Host bytes arrived at ``t_s`` (perf_counter): answer them on the emulated line's schedule."""
+        """Host bytes arrived at ``t_s`` (the device loop's clock): answer them on the emulated line's schedule."""
         start = max(self._line_free_s, t_s)
         host_end = start + wire_s(len(data), self.baud_bps)
         self.stats.rx_bytes += len(data)
@@ -212,6 +212,8 @@ class DeviceLoop:
 
     ``pollers`` run every iteration (at least every ``poll_s``), e.g. a CAN responder's ``poll(0)``.
     Replies are delivered at their due time: sleeping until ``spin_s`` before it, then spinning.
+    ``clock`` (seconds) is what host bytes are stamped with and replies fall due on: the wall clock
+    for a host, a clock moved by hand to check the wire's schedule (:meth:`deliver`) without one.
     """
 
     devices: list[WireDevice] = field(default_factory=list)
@@ -219,6 +221,7 @@ class DeviceLoop:
     poll_s: float = 0.002
     spin_s: float = 1e-4
     on_error: Callable[[BaseException], None] | None = None
+    clock: Callable[[], float] = time.perf_counter
 
     def __post_init__(self) -> None:
         self._stop = threading.Event()
@@ -239,8 +242,15 @@ class DeviceLoop:
             self._thread.join(timeout=5.0)
             self._thread = None
 
+    def deliver(self) -> None:
+        """Hand every reply due by ``clock`` to its host (the loop's thread does this on every pass).
+
+        A reply due within ``spin_s`` is waited for on ``clock``; one due later stays in its outbox."""
+        with self.lock:
+            self._deliver(self.clock)
+
     def _run(self) -> None:
-        clock = time.perf_counter
+        clock = self.clock
         try:
             while not self._stop.is_set():
                 by_fd = {d.fd: d for d in self.devices if d.fd is not None}  # a device may be (un)plugged

@@ -1,4 +1,10 @@
-"""The emulated robot over real ptys: wire timing, the ROBOTIS SDK as an independent client, emulate, bench."""
+"""The emulated robot over real ptys: wire timing, the ROBOTIS SDK as an independent client, emulate, bench.
+
+The wire's timing is checked on a clock moved by hand (the device loop's ``clock``): when each reply
+falls due, against the e-manual's byte counts at 10 bits a byte, and that nothing reaches the host
+before then. How fast a cycle runs through the pty on this machine is what the bench prints. The tests
+that serve devices on wall-clock time (a rig, emulate, the bench) are ``slow``.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +12,7 @@ import argparse
 import io
 import json
 import os
+import select
 import threading
 import time
 from contextlib import redirect_stdout
@@ -15,32 +22,105 @@ import pytest
 
 from controller.cli.hil_cmd import run_emulate
 from controller.cli.sim_setup import build_sim
+from drivers.dynamixel import protocol as proto
 from drivers.dynamixel.bus import DynamixelBus
 from drivers.dynamixel.models import RAD_PER_TICK
-from hil.bench import bench_pty_bus, wire_budget_s
+from hil.bench import bench_pty_bus, ideal_chain, wire_budget_s
 from hil.dynamixel_chain import DynamixelChain
-from hil.pty import DeviceLoop, wire_s
+from hil.pty import DeviceLoop
 from hil.rig import DxlLine, Rig
 from tests.hil.conftest import DXL
 
-sdk = pytest.importorskip("dynamixel_sdk")
+pytestmark = pytest.mark.hil
+
+HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
+PING_ID_1 = bytes.fromhex("FFFFFD0001030001194E")  # the e-manual's Protocol 2.0 ping of ID 1 (10 bytes)
+PING_STATUS_BYTES = 14  # header 4, ID, length 2, instruction, error, model 2, firmware, CRC 2
 
 
-def test_reply_waits_for_the_wire():
-    # a ping at 57600 baud: 10 B out + 14 B back = 4.2 ms of wire, which the pty must not beat
+def wait_for(condition, what: str) -> None:
+    """Poll ``condition`` until it holds; fail, naming ``what``, if it does not within the hang guard."""
+    deadline = time.monotonic() + HANG_GUARD_S
+    while not condition():
+        assert time.monotonic() < deadline, f"hang guard: {what} not within {HANG_GUARD_S:g} s"
+        time.sleep(0.001)
+
+
+class HandClock:
+    """The device loop's clock, moved only by the test (seconds)."""
+
+    def __init__(self, now_s: float = 100.0) -> None:
+        self.now_s = now_s
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+def _readable(fd: int, timeout_s: float = 0.0) -> bool:
+    return bool(select.select([fd], [], [], timeout_s)[0])
+
+
+def test_a_reply_is_handed_to_the_host_only_once_its_last_byte_would_have_arrived():
+    """A ping at 57600 baud through the device loop's thread and a real pty, on a hand-moved clock: 10
+    bytes out and 14 back are (10 + 14) x 10 bits / 57600 = 4.17 ms of wire. While the clock stands
+    before that, the loop passes again and again and the host reads nothing; at it, the reply comes."""
+    clock = HandClock()
+    passes = [0]
     line = DxlLine("t", DynamixelChain.of([1]), 57600)
-    loop = DeviceLoop([line]).start()
-    bus = DynamixelBus(line.path, 57600, return_delay_s=0.0).open()
+    loop = DeviceLoop([line], pollers=[lambda: passes.__setitem__(0, passes[0] + 1)], clock=clock).start()
+    host = os.open(line.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     try:
-        bus.ping(1)
-        t0 = time.perf_counter()
-        assert bus.ping(1).model_number == 1020
-        took = time.perf_counter() - t0
+        sent_at_s = clock.now_s
+        os.write(host, PING_ID_1)
+        wait_for(lambda: line.stats.rx_bytes == len(PING_ID_1), "the ping read by the device loop")
+        with loop.lock:  # held while the loop feeds a device: the answer is scheduled by now
+            ((due_s, reply),) = line.outbox
+        assert len(reply) == PING_STATUS_BYTES
+        assert due_s == pytest.approx(sent_at_s + (10 + 14) * 10 / 57600, abs=1e-12)
+        seen = passes[0]
+        clock.now_s = due_s - 2 * loop.spin_s  # before its last byte would have arrived
+        wait_for(lambda: passes[0] >= seen + 5, "five passes of the device loop")
+        with loop.lock:
+            assert line.outbox and not _readable(host)  # still on the wire
+        clock.now_s = due_s
+        assert _readable(host, HANG_GUARD_S), "the reply was not delivered at its due time"
+        got = b""
+        while len(got) < PING_STATUS_BYTES and _readable(host, HANG_GUARD_S):
+            got += os.read(host, 64)
+        assert got == reply and proto.decode(got).params[1:3] == (1020).to_bytes(2, "little")
     finally:
-        bus.close()
+        os.close(host)
         loop.stop()
         line.close()
-    assert took >= wire_s(10 + 14, 57600) * 0.95
+
+
+@pytest.mark.parametrize("baud", [1_000_000, 4_000_000])
+def test_a_bus_cycle_of_16_servos_takes_its_wire_budget_on_the_emulated_line(baud):
+    """Goals out (Sync Write of 4 bytes to 16 servos: 14 + 16 x 5 = 94 bytes), then state in (Sync Read
+    request of 10 bytes, 14 + 16 = 30 bytes; 16 status packets of 11 + 10 = 21 bytes), back to back: the
+    last reply falls due 460 x 10 bits after the first byte (4.6 ms at 1 Mbaud, 1.15 ms at 4), which is
+    what the bench's wire budget says. The e-manual's packet sizes; the time is the hand clock's."""
+    ids = list(range(1, 17))
+    line = DxlLine(f"cycle {baud}", ideal_chain(ids), baud)
+    try:
+        goals = proto.sync_write(116, 4, [(i, (2048).to_bytes(4, "little")) for i in ids])
+        request = proto.sync_read(126, 10, ids)
+        assert (len(goals), len(request)) == (94, 30)
+        t0_s = 100.0
+        line.feed(goals, t0_s)
+        line.feed(request, t0_s)
+        ((due_s, replies),) = line.outbox
+        assert len(replies) == 16 * 21
+        assert due_s - t0_s == pytest.approx(460 * 10 / baud, rel=1e-12)
+        assert due_s - t0_s == pytest.approx(wire_budget_s(16, 4, 10, baud), rel=1e-12)
+        assert line.collisions == 0
+    finally:
+        line.close()
+
+
+@pytest.fixture(scope="module")
+def sdk():
+    return pytest.importorskip("dynamixel_sdk", reason="the ROBOTIS SDK is the independent client here")
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +130,11 @@ def rig(dxl_cfg):
     r.close()
 
 
-def test_robotis_sdk_ping_read_sync_read_sync_write(rig):
+@pytest.mark.slow
+def test_robotis_sdk_ping_read_sync_read_sync_write(rig, sdk, monkeypatch):
+    # the SDK waits for a reply twice its latency timer (16 ms): here, as long as the hang guard, since
+    # whether the emulator's thread answers within 34 ms on a loaded host is not what is checked
+    monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 1000.0 * HANG_GUARD_S / 2)
     ph = sdk.PortHandler(rig.ports()["dynamixel"])
     assert ph.openPort() and ph.setBaudRate(4_000_000)
     pk = sdk.PacketHandler(2.0)
@@ -77,9 +161,7 @@ def test_robotis_sdk_ping_read_sync_read_sync_write(rig):
             v = goal if i == 1 else t
             gw.addParam(i, list(int(v).to_bytes(4, "little", signed=True)))
         assert gw.txPacket() == sdk.COMM_SUCCESS
-        deadline = time.monotonic() + 2.0
-        while rig.steps == steps0 and time.monotonic() < deadline:
-            time.sleep(0.005)
+        wait_for(lambda: rig.steps != steps0, "the world's step after the goals' sync write")
         assert rig.steps == steps0 + 1
         value, rc, _ = pk.read4ByteTxRx(ph, 1, 116)
         assert rc == sdk.COMM_SUCCESS and value == goal
@@ -87,6 +169,7 @@ def test_robotis_sdk_ping_read_sync_read_sync_write(rig):
         ph.closePort()
 
 
+@pytest.mark.slow
 def test_emulate_prints_ports_and_astroclimb_scan_finds_the_servos():
     args = argparse.Namespace(config=DXL, json=True, terrain_seed=None, rate=None, duration=None, fault=[],
                               scenario=None)
@@ -100,23 +183,33 @@ def test_emulate_prints_ports_and_astroclimb_scan_finds_the_servos():
     th = threading.Thread(target=serve)
     th.start()
     try:
-        assert ready.wait(60)
+        assert ready.wait(HANG_GUARD_S)
         ports = json.loads(out.getvalue().splitlines()[0])
         # the bus's stable path: a link to its pty (an unplug fault pulls it and plugs it back there)
         assert set(ports) == {"dynamixel", "imu"} and os.path.realpath(ports["dynamixel"]).startswith("/dev/pts/")
-        with DynamixelBus(ports["dynamixel"], 4_000_000, retries=0, return_delay_s=0.0) as bus:
-            found = bus.scan(range(0, 20))
+        # each servo's answer is waited for up to the hang guard: whether a reply beats a 2 ms margin is
+        # wall-clock luck with the world stepping in the same process on a loaded host
+        with DynamixelBus(ports["dynamixel"], 4_000_000, retries=0, return_delay_s=0.0, margin_s=HANG_GUARD_S) as bus:
+            found = bus.scan(range(1, 17))
         assert [r.id for r in found] == list(range(1, 17)) and {r.model for r in found} == {"XM430-W350"}
+        with DynamixelBus(ports["dynamixel"], 4_000_000, retries=0, return_delay_s=0.0) as bus:
+            assert bus.scan([0, 17, 18, 19]) == []  # nobody there answers, however long one waits
     finally:
         stop.set()
-        th.join(10)
-    assert not th.is_alive()
+        th.join(HANG_GUARD_S)
+    assert not th.is_alive(), f"emulate still serving {HANG_GUARD_S:g} s after its stop (hang guard)"
 
 
-def test_bench_through_the_pty_tracks_the_wire_budget():
+@pytest.mark.slow
+def test_bench_through_the_pty_reports_each_baud_against_its_wire_budget():
+    """The bench's figures mean what they say: the budget is the e-manual's bytes at 10 bits each, the
+    wire fraction is that budget over the measured time per cycle, and every cycle was run and timed.
+    How close to the budget this machine gets is the bench's to print."""
     r = bench_pty_bus([1_000_000, 4_000_000], list(range(1, 17)), 60)
     assert set(r) == {"1000000", "4000000"}
-    assert r["1000000"]["wire_budget_s"] == pytest.approx(wire_budget_s(16, 4, 10, 1_000_000)) == pytest.approx(4.6e-3)
+    assert r["1000000"]["wire_budget_s"] == pytest.approx(4.6e-3, rel=1e-12)
+    assert r["4000000"]["wire_budget_s"] == pytest.approx(1.15e-3, rel=1e-12)
     for f in r.values():
-        assert f["cycle_p50_s"] >= 0.95 * f["wire_budget_s"]  # never faster than the wire
-    assert r["4000000"]["cycle_p50_s"] < r["1000000"]["cycle_p50_s"]
+        assert f["cycles"] == 60 and f["wire_budget_hz"] == pytest.approx(1.0 / f["wire_budget_s"])
+        assert f["wire_fraction"] == pytest.approx(f["wire_budget_s"] / f["wall_per_cycle_s"])
+        assert 0.0 < f["cycle_p50_s"] <= f["cycle_p99_s"]
