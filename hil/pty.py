@@ -213,7 +213,8 @@ class DeviceLoop:
     ``pollers`` run every iteration (at least every ``poll_s``), e.g. a CAN responder's ``poll(0)``.
     Replies are delivered at their due time: sleeping until ``spin_s`` before it, then spinning.
     ``clock`` (seconds) is what host bytes are stamped with and replies fall due on: the wall clock
-    for a host, a clock moved by hand to check the wire's schedule (:meth:`deliver`) without one.
+    for a host; a clock moved by hand shows the wire's schedule without depending on how busy the
+    machine is (a reply never reaches the host before that clock says its last byte arrived).
     """
 
     devices: list[WireDevice] = field(default_factory=list)
@@ -241,13 +242,6 @@ class DeviceLoop:
             self._stop.set()
             self._thread.join(timeout=5.0)
             self._thread = None
-
-    def deliver(self) -> None:
-        """Hand every reply due by ``clock`` to its host (the loop's thread does this on every pass).
-
-        A reply due within ``spin_s`` is waited for on ``clock``; one due later stays in its outbox."""
-        with self.lock:
-            self._deliver(self.clock)
 
     def _run(self) -> None:
         clock = self.clock
