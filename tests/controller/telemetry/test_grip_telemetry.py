@@ -13,7 +13,13 @@ from rerun.chunk import RrdReader
 from controller.cli.fault_args import add_fault_args
 from controller.cli.sim_cmd import add_sim_args, simulate
 from controller.config import load_config
-from controller.runtime.grip import HOLD_STATUS_BY_CODE, HoldStatus
+
+pytestmark = pytest.mark.slow  # a walk with its telemetry process
+
+# grip/status/<limb> codes, in the order of the telemetry's table (controller/telemetry/__init__.py: "free,
+# holding, suspect, lost"): 0, 1, 2, 3
+HOLDING_CODE, LOST_CODE = 1.0, 3.0
+ROW_S = 1.0 / 100.0  # --rerun-hz's default, 100: a row of time series every 10 ms of sim time
 
 
 @pytest.fixture(scope="module")
@@ -71,11 +77,32 @@ def test_the_log_has_exactly_the_injected_loss_as_errors_with_force_and_phase(re
         == (["lh released its grasp (release, step 0)"], {"INFO"})
 
 
+def timed(chunks, name: str) -> list[tuple[float, object]]:
+    """(sim time in s, value) of every row of ``name``, in time order."""
+    out = []
+    for c in chunks:
+        b = c.to_record_batch()
+        if name in b.schema.names:
+            out.extend(zip((t.total_seconds() for t in b.column("sim_time").to_pylist()), b.column(name).to_pylist()))
+    return sorted(out, key=lambda tv: tv[0])
+
+
 def test_the_foot_the_controller_lost_is_marked_and_logged(recording):
+    """rf's status reads holding (1) until the controller finds the loss and lost (3) from the first row
+    after it; its state timeline says 'holding' from the start and 'lost' within one row of the loss."""
     summary, chunks = recording
-    assert [x["limb"] for x in summary["grip_losses"]][:1] == ["rf"]
-    lost = float(HOLD_STATUS_BY_CODE.index(HoldStatus.LOST))
-    assert lost in {s[0] for s in values(chunks["/grip/status/rf"], "Scalars:scalars")}
-    assert len(values(chunks["/world/grip_lost"], "Points3D:positions")) > 0
+    loss = summary["grip_losses"][0]
+    assert loss["limb"] == "rf"
+    t_loss = loss["t_s"]
+    status = [(t, v[0]) for t, v in timed(chunks["/grip/status/rf"], "Scalars:scalars")]
+    before = [code for t, code in status if t < t_loss - 1e-9]
+    after = [code for t, code in status if t >= t_loss - 1e-9]
+    assert len(before) > 10 and set(before) == {HOLDING_CODE}  # rf supports while lh swings
+    assert after and after[0] == LOST_CODE
+    states = [(t, v[0]) for t, v in timed(chunks["/grip/state/rf"], "StateChange:state")]
+    assert [name for _, name in states[:2]] == ["holding", "lost"] and states[0][0] == 0.0
+    assert t_loss - 1e-9 <= states[1][0] < t_loss + ROW_S
+    marks = timed(chunks["/world/grip_lost"], "Points3D:positions")
+    assert marks and min(t for t, _ in marks) >= t_loss - 1e-9  # marked only once it is believed lost
     texts = [t[0] for t in values(chunks["/log/grip"], "TextLog:text")]
     assert any(t.startswith("GRIP LOST: rf") for t in texts)
