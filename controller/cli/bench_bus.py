@@ -95,9 +95,14 @@ def _bus_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from controller.errors import ConfigError
     from drivers.dynamixel.bus import DynamixelBus, open_port
     from hil.bench import LATE_WINDOW_S, ChildEmulator, MeasuredCycle, time_cycles
 
+    if not 1 <= args.cycles <= 10_000_000:
+        raise ConfigError(f"--cycles: expected a whole number in [1, 10000000], got {args.cycles}")
+    if args.baud <= 0:
+        raise ConfigError(f"--baud: expected a baud rate > 0 bps, got {args.baud}")
     ids = list(args.ids)
     if args.hil:
         return _run_hil(args, ids)

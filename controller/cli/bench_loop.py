@@ -70,13 +70,19 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seconds: expected a number in [1, 3600], got {args.seconds}")
     if not 1 <= args.truth_every <= 10000:
         raise ConfigError(f"--truth-every: expected a whole number in [1, 10000], got {args.truth_every}")
+    if not 10.0 <= args.rate <= 2000.0:  # (--trivial's loop is built here, not by simulate(), which checks it too)
+        raise ConfigError(f"--rate: expected a number in [10, 2000] Hz, got {args.rate}")
+    if not 0.0 < args.switch_interval <= 1.0:
+        raise ConfigError(f"--switch-interval: expected a number in (0, 1] s, got {args.switch_interval}")
+    if not (math.isfinite(args.spin_us) and args.spin_us >= 0.0):
+        raise ConfigError(f"--spin-us: expected a number >= 0 us, got {args.spin_us}")
+    if not 1 <= args.repeat <= 100:
+        raise ConfigError(f"--repeat: expected a whole number in [1, 100], got {args.repeat}")
     if args.telemetry_compare is None:
         emit(measure_trivial(cfg, args) if args.trivial else measure(cfg, args), args.json, human)
         return 0
     if args.rerun != "off":
         raise ConfigError("--telemetry-compare runs without telemetry and with --rerun save itself; drop --rerun")
-    if not 1 <= args.repeat <= 100:
-        raise ConfigError(f"--repeat: expected a whole number in [1, 100], got {args.repeat}")
     saving = argparse.Namespace(**{**vars(args), "rerun": "save", "rerun_path": args.telemetry_compare})
     without, with_ = [], []
     for _ in range(args.repeat):  # interleaved: a drift in the machine's load falls on both

@@ -31,8 +31,11 @@ def _time(fn: Callable[[], Any], repeat: int) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from controller.errors import ConfigError
     from controller.robot.model import RobotModel
 
+    if not 1 <= args.repeat <= 100_000:
+        raise ConfigError(f"--repeat: expected a whole number in [1, 100000], got {args.repeat}")
     cfg = config_of(args)
     model = RobotModel(cfg.urdf_path)
     s = cfg.stance

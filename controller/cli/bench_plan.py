@@ -47,9 +47,14 @@ def _terrain(cfg: Any, seed: int):
 
 
 def run(args: argparse.Namespace) -> int:
+    from controller.errors import ConfigError
     from controller.planning.ramp import BaselinePlanner, PlannerParams, RampPlanner, initial_stance, next_limb
     from controller.robot.model import RobotModel
 
+    if not 1 <= args.steps <= 1000:
+        raise ConfigError(f"--steps: expected a whole number in [1, 1000], got {args.steps}")
+    if not 1 <= args.repeat <= 100:
+        raise ConfigError(f"--repeat: expected a whole number in [1, 100], got {args.repeat}")
     cfg = config_of(args)
     seed = cfg.sim.terrain.seed if args.seed is None else args.seed
     terrain, source = _terrain(cfg, seed)
@@ -60,13 +65,13 @@ def run(args: argparse.Namespace) -> int:
     lrst_times: list[list[float]] = []
     plan_times: list[list[float]] = []
     probes: list[float] = []
-    for rep in range(max(1, args.repeat)):
+    for rep in range(args.repeat):
         probes.append(machine_probe_s())
         ramp, base = RampPlanner(model, terrain, params), BaselinePlanner(model, terrain, params)
         start, limb = start0, None
         lrst_times.append([])
         plan_times.append([])
-        for _ in range(max(1, args.steps)):
+        for _ in range(args.steps):
             limb = next_limb(params.order, limb)
             r = ramp.plan(start, limb)
             lrst_times[-1].append(r.figures.lrst_time_s)

@@ -74,9 +74,14 @@ def run(args: argparse.Namespace) -> int:
     from controller.telemetry import SinkSpec, Telemetry
     from controller.telemetry.layout import WIDTH
     from controller.telemetry.logger import RerunLogger, Thresholds
+    from controller.errors import ConfigError
     from controller.robot.describe import URDF_PATH
     from controller.robot.model import RobotModel
 
+    if not 1 <= args.rows <= 10_000_000:
+        raise ConfigError(f"--rows: expected a whole number in [1, 10000000], got {args.rows}")
+    if not 10.0 <= args.rate_hz <= 2000.0:
+        raise ConfigError(f"--rate-hz: expected a number in [10, 2000] Hz, got {args.rate_hz}")
     rng = np.random.default_rng(0)
     state, cmd, truth_reading, ctrl = _inputs(rng)
     loop = FixedRateLoop(args.rate_hz, paced=False)

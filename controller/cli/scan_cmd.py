@@ -21,10 +21,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from controller.errors import ConfigError
     from drivers.dynamixel.bus import DynamixelBus
     from drivers.dynamixel.models import ticks_to_rad
     from drivers.errors import DriverError
 
+    bad = [b for b in args.baud if b <= 0]
+    if bad:
+        raise ConfigError(f"--baud: expected baud rates > 0 bps, got {bad[0]}")
+    if not 0.0 <= args.timeout_margin_s <= 1.0:
+        raise ConfigError(f"--timeout-margin-s: expected a number in [0, 1] s, got {args.timeout_margin_s}")
     found: list[dict[str, Any]] = []
     for baud in args.baud:
         with DynamixelBus(args.port, baud, retries=0, margin_s=args.timeout_margin_s) as bus:
