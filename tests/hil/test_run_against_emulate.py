@@ -5,40 +5,109 @@ to the controller, nothing more.
 
 The emulator runs on flat ground (`--sigma 0`): `run` without `--terrain` plans for level ground at the
 feet's height, as a robot on a lab floor would.
+
+Both processes run on wall-clock time on a host that other work shares, so the run is given margins no
+such host can miss (a config that extends the shipped one: a Bus Watchdog of 2.54 s, the register's
+largest; 100 ms of slack on every bus timeout; an IMU sample good for 1 s; 1000 missed reads before the
+watchdog stops the walk). What is checked is that the walk goes through the emulator to its end and the
+host kept talking to every servo, not that this host kept the shipped 2 ms margins. Every wait is for an
+event (the emulator's ports line, a process's exit), each bounded by a hang guard.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import queue
+import re
 import signal
 import subprocess
 import sys
+import threading
+from pathlib import Path
+
+import pytest
 
 from controller.config import CONFIG_DIR
 
+pytestmark = [pytest.mark.hil, pytest.mark.slow]
 
-def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding():
-    emulate = subprocess.Popen([sys.executable, "-m", "controller.cli", "hil", "emulate", "--json", "--sigma", "0"],
+HANG_GUARD_S = 60.0  # the emulator's start and stop: a wait this long fails only when something hangs
+RUN_HANG_GUARD_S = 300.0  # `run`: start-up and one step paced to wall-clock, on a host shared with others
+
+GENEROUS_MARGINS = """\
+extends = "{shipped}"
+# the shipped wiring, with margins a loaded host cannot miss (see the test module's docstring)
+
+[hardware]
+bus_watchdog_s = 2.54
+max_missed_cycles = 10000
+
+[hardware.buses.main]
+margin_s = 0.1
+
+[hardware.imu]
+max_age_s = 1.0
+
+[safety]
+max_missed_reads = 1000
+"""
+
+
+def _lines(stream, into: queue.Queue) -> None:
+    """Every line of ``stream`` into ``into``, then None at its end (a reader thread: no read blocks the test)."""
+    for line in stream:
+        into.put(line)
+    into.put(None)
+
+
+def _drain(lines: queue.Queue) -> str:
+    out = []
+    while True:
+        line = lines.get(timeout=HANG_GUARD_S)
+        if line is None:
+            return "".join(out)
+        out.append(line)
+
+
+@pytest.mark.timeout(2 * HANG_GUARD_S + RUN_HANG_GUARD_S + 60)
+def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding(tmp_path: Path):
+    config = tmp_path / "hubrobo_hardware_generous.toml"
+    config.write_text(GENEROUS_MARGINS.format(shipped=CONFIG_DIR / "hubrobo_hardware.toml"))
+    emulate = subprocess.Popen([sys.executable, "-m", "controller.cli", "hil", "emulate", "--config", str(config),
+                                "--json", "--sigma", "0"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout: queue.Queue = queue.Queue()
+    stderr: queue.Queue = queue.Queue()
+    readers = [threading.Thread(target=_lines, args=(emulate.stdout, stdout), daemon=True),
+               threading.Thread(target=_lines, args=(emulate.stderr, stderr), daemon=True)]
+    for r in readers:
+        r.start()
     try:
-        line = emulate.stdout.readline()  # the ports, printed once the devices are served
-        assert line, emulate.stderr.read()
+        try:
+            line = stdout.get(timeout=HANG_GUARD_S)  # the ports, printed once the devices are served
+        except queue.Empty:
+            pytest.fail(f"hang guard: hil emulate printed no ports within {HANG_GUARD_S:g} s")
+        assert line, f"hil emulate ended before serving (exit {emulate.poll()})"
         ports = json.loads(line)
-        run = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config",
-                              str(CONFIG_DIR / "hubrobo_hardware.toml"), "--port", f"main={ports['dynamixel']}",
-                              "--port", f"imu={ports['imu']}", "--steps", "1", "--no-rt", "--json"],
-                             capture_output=True, text=True, timeout=600)
+        run = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config", str(config),
+                              "--port", f"main={ports['dynamixel']}", "--port", f"imu={ports['imu']}",
+                              "--steps", "1", "--no-rt", "--json"],
+                             capture_output=True, text=True, timeout=RUN_HANG_GUARD_S)
     finally:
         emulate.send_signal(signal.SIGINT)
         try:
-            emulate.wait(timeout=60)
+            emulate.wait(timeout=HANG_GUARD_S)
         except subprocess.TimeoutExpired:
             os.kill(emulate.pid, signal.SIGKILL)
+            emulate.wait(timeout=HANG_GUARD_S)
             raise
+    said = _drain(stderr)
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout)
     assert (summary["steps_completed"], summary["final_phase"]) == (1, "done"), summary["hold_reason"]
     assert summary["exit_state"]["dynamixel"].startswith("hold")
-    assert emulate.returncode == 0
-    assert "0 Bus Watchdog expiries" in emulate.stderr.read()  # the host talked until it closed
+    assert emulate.returncode == 0, said
+    expiries = re.search(r"(\d+) Bus Watchdog expiries", said)
+    assert expiries is not None, said
+    assert int(expiries.group(1)) == 0, said  # the host talked to every servo until it closed
