@@ -120,15 +120,25 @@ def _document(rows: list[dict[str, Any]], files: Any, results: Path, **extra: An
 
 
 def redraw(out: Path) -> dict[str, Any]:
+    """Rewrite the report of the campaign folder ``out`` from its results file alone. A folder that is
+    missing, a file, or holds no results file, a file that is not one or is damaged, and a file without a
+    walk yet are each one error naming it (and nothing is written)."""
     from controller.cli.campaign.report import write_campaign_report
     from controller.cli.campaign.store import RESULTS_FILE, Store
 
+    if not out.exists():
+        raise ConfigError(f"--redraw: {out}: no such folder (the --out folder of a campaign)")
+    if not out.is_dir():
+        raise ConfigError(f"--redraw: {out} is not a folder (the --out folder of a campaign, holding {RESULTS_FILE})")
     store = Store(out / RESULTS_FILE, create=False)
     try:
         rows = store.latest_rows()
         runs = store.campaigns()
     finally:
         store.close()
+    if not rows:
+        raise ConfigError(f"--redraw: {out / RESULTS_FILE} holds no walk yet ({len(runs)} campaign run(s) began "
+                          "there): nothing to draw")
     last = runs[-1] if runs else {}
     meta = {"results": RESULTS_FILE, "command": last.get("command"), "config": last.get("config"),
             "git_describe": last.get("git_describe")}
@@ -166,6 +176,17 @@ def campaign(args: argparse.Namespace, argv_text: str = "astroclimb campaign", *
         finally:
             before.close()
     todo = [j for j in grid.jobs if (j.point_key, j.config_hash, version) not in done]
+    # grid points the file holds only from other code: walked again (rows are keyed by code version), said so
+    held: dict[tuple[str, str], set[str]] = {}
+    for point_key, config_hash, ran in done:
+        held.setdefault((point_key, config_hash), set()).add(ran)
+    again = [j for j in todo if (j.point_key, j.config_hash) in held]
+    old_versions = sorted({v for j in again for v in held[(j.point_key, j.config_hash)]})
+    if again and not args.quiet:
+        print(f"campaign: --resume: {len(again)} walk(s) of the grid are in {results} only as walked by other code "
+              f"({', '.join(old_versions)}); this code is {version}, so they are walked again (rows are keyed by "
+              "code version, the old rows are kept; --code-version LABEL keys rows by a label of your own)",
+              file=sys.stderr, flush=True)
     engine = RayEngine(address=args.address, num_cpus=args.cpus)
     cluster = engine.start()  # before anything is written: a cluster that does not answer leaves no folder
     out.mkdir(parents=True, exist_ok=True)
@@ -222,7 +243,8 @@ def campaign(args: argparse.Namespace, argv_text: str = "astroclimb campaign", *
                     failed_now=failed_now, engine=engine.name, out=str(out), wall_s=wall_s,
                     code_version=version, git_describe=describe,
                     config_hashes=sorted({v.config_hash for v in grid.variants}), cluster=cluster,
-                    interrupted=interrupted, missing=len(grid.jobs) - len(rows), other_code=other_code)
+                    interrupted=interrupted, missing=len(grid.jobs) - len(rows), other_code=other_code,
+                    walked_again_other_code=len(again), other_code_versions=old_versions)
     if other_code and not args.quiet:
         print(f"campaign: warning: {other_code} walk(s) ran other code than this campaign's {version} (files edited "
               f"since it started, or a node with another install): their rows are filed under the version that "

@@ -52,7 +52,7 @@ _CAMPAIGN_COLUMNS: tuple[tuple[str, str], ...] = (
 
 
 class StoreError(AstroclimbError):
-    """The results file cannot be opened or is not one."""
+    """The results file cannot be opened, is not one, or is damaged."""
 
 
 def _now() -> str:
@@ -60,18 +60,35 @@ def _now() -> str:
 
 
 class Store:
-    """The results file of one ``--out`` folder (created if missing)."""
+    """The results file of one ``--out`` folder (created if missing).
+
+    An existing file is checked before anything is written to it: a SQLite file of another program
+    (tables but no astroclimb schema version), a results file of another schema version, or a damaged
+    file (garbage bytes, a malformed page) is a :class:`StoreError` naming the file and what is wrong,
+    and the file is left as it was. ``create=False`` (``--redraw``) also refuses a file that holds no
+    results tables. A query that meets damage later is a StoreError too, never a raw sqlite3 error.
+    """
 
     def __init__(self, path: Path, *, create: bool = True) -> None:
         self.path = Path(path)
+        if self.path.is_dir():
+            raise StoreError(f"{self.path}: a folder, not a results file")
         if not create and not self.path.exists():
             raise StoreError(f"{self.path}: no results file here (a campaign's --out folder holds {RESULTS_FILE})")
         try:
             self.db = sqlite3.connect(self.path, isolation_level=None)  # autocommit: each statement commits
+        except sqlite3.Error as exc:
+            raise StoreError(f"{self.path}: cannot open the results file ({exc})") from None
+        try:
             self.db.row_factory = sqlite3.Row
+            self.db.execute("PRAGMA busy_timeout=10000")
+            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if tables:
+                self._check_existing(tables)  # before any write: a file that is not ours stays untouched
+            elif not create:
+                raise StoreError(f"{self.path}: holds no results (an empty database: no campaign wrote to it)")
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
-            self.db.execute("PRAGMA busy_timeout=10000")
             cols = ", ".join(f"{n} {t}" for n, t in _WALK_COLUMNS)
             self.db.execute(f"CREATE TABLE IF NOT EXISTS walks (id INTEGER PRIMARY KEY, {cols})")
             self.db.execute("CREATE INDEX IF NOT EXISTS walks_key ON walks (point_key, config_hash, code_version)")
@@ -80,7 +97,54 @@ class Store:
             self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
             self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
         except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{self.path}: not a results file ({exc})") from None
+            self.db.close()
+            raise self._damaged(exc) from None
+        except StoreError:
+            self.db.close()
+            raise
+
+    def _check_existing(self, tables: set[str]) -> None:
+        """Refuse an existing database that is not a results file of this schema, or is damaged."""
+        version = None
+        if "meta" in tables:
+            row = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+            version = row[0] if row else None
+        if version is None:
+            raise StoreError(f"{self.path}: not a campaign's results file: a SQLite database of something else "
+                             f"(tables {', '.join(sorted(tables))}; no astroclimb schema version); it was left as "
+                             "it was: choose another --out or move it away")
+        if version != str(SCHEMA_VERSION):
+            raise StoreError(f"{self.path}: a results file of schema version {version}; this code reads version "
+                             f"{SCHEMA_VERSION}: it was left as it was: choose another --out")
+        for table, columns in (("walks", _WALK_COLUMNS), ("campaigns", _CAMPAIGN_COLUMNS)):
+            have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
+            missing = [n for n, _ in columns if n not in have]
+            if missing:
+                raise StoreError(f"{self.path}: not a complete results file: table {table} lacks "
+                                 f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}")
+        check = [r[0] for r in self.db.execute("PRAGMA quick_check")]
+        if check != ["ok"]:
+            raise StoreError(f"{self.path}: the results file is damaged ({check[0][:200]}): nothing was written to "
+                             f"it; `sqlite3 {self.path} .recover` copies out what is readable")
+
+    def _damaged(self, exc: sqlite3.DatabaseError) -> StoreError:
+        """The StoreError for a SQLite error on this file (garbage bytes, a malformed page, a full disk)."""
+        if "malformed" in str(exc):
+            return StoreError(f"{self.path}: the results file is damaged ({exc}); `sqlite3 {self.path} .recover` "
+                              "copies out what is readable")
+        return StoreError(f"{self.path}: not a readable results file ({exc})")
+
+    def _sql(self, sql: str, params: Iterable[Any] = ()) -> sqlite3.Cursor:
+        try:
+            return self.db.execute(sql, tuple(params))
+        except sqlite3.DatabaseError as exc:
+            raise self._damaged(exc) from None
+
+    def _all(self, sql: str, params: Iterable[Any] = ()) -> list[sqlite3.Row]:
+        try:
+            return self.db.execute(sql, tuple(params)).fetchall()
+        except sqlite3.DatabaseError as exc:
+            raise self._damaged(exc) from None
 
     def close(self) -> None:
         self.db.close()
@@ -89,26 +153,26 @@ class Store:
     def begin(self, **fields: Any) -> int:
         fields.setdefault("started_at", _now())
         names = ", ".join(fields)
-        cur = self.db.execute(f"INSERT INTO campaigns ({names}) VALUES ({', '.join('?' * len(fields))})",
-                              tuple(fields.values()))
+        cur = self._sql(f"INSERT INTO campaigns ({names}) VALUES ({', '.join('?' * len(fields))})",
+                        tuple(fields.values()))
         return int(cur.lastrowid)
 
     def end(self, campaign_id: int, **fields: Any) -> None:
         fields.setdefault("finished_at", _now())
         sets = ", ".join(f"{k} = ?" for k in fields)
-        self.db.execute(f"UPDATE campaigns SET {sets} WHERE id = ?", (*fields.values(), campaign_id))
+        self._sql(f"UPDATE campaigns SET {sets} WHERE id = ?", (*fields.values(), campaign_id))
 
     def campaigns(self) -> list[dict[str, Any]]:
-        return [dict(r) for r in self.db.execute("SELECT * FROM campaigns ORDER BY id")]
+        return [dict(r) for r in self._all("SELECT * FROM campaigns ORDER BY id")]
 
     # ------------------------------------------------------------------ walks
     def count(self) -> int:
-        return int(self.db.execute("SELECT count(*) FROM walks").fetchone()[0])
+        return int(self._all("SELECT count(*) FROM walks")[0][0])
 
     def done_keys(self) -> set[tuple[str, str, str]]:
         """(point_key, config_hash, code_version) of every walk that ran to a result ("ok" or "error")."""
-        rows = self.db.execute(f"SELECT point_key, config_hash, code_version FROM walks "
-                               f"WHERE status IN ({', '.join('?' * len(DONE))})", DONE)
+        rows = self._all(f"SELECT point_key, config_hash, code_version FROM walks "
+                         f"WHERE status IN ({', '.join('?' * len(DONE))})", DONE)
         return {(r[0], r[1], r[2]) for r in rows}
 
     def append(self, job: WalkJob, outcome: dict[str, Any], *, code_version: str, git_describe: str | None,
@@ -136,14 +200,14 @@ class Store:
             "summary": json.dumps(s, default=_json_default) if s else None,
         }
         names = ", ".join(row)
-        cur = self.db.execute(f"INSERT INTO walks ({names}) VALUES ({', '.join('?' * len(row))})", tuple(row.values()))
+        cur = self._sql(f"INSERT INTO walks ({names}) VALUES ({', '.join('?' * len(row))})", row.values())
         row["id"] = int(cur.lastrowid)
         return row
 
     def rows(self, keys: Iterable[tuple[str, str, str]] | None = None) -> list[dict[str, Any]]:
         """The newest row of each (point_key, config_hash, code_version) — of ``keys`` only, if given — in
         the order they were walked."""
-        rows = [dict(r) for r in self.db.execute(
+        rows = [dict(r) for r in self._all(
             "SELECT w.* FROM walks w JOIN (SELECT max(id) AS id FROM walks "
             "GROUP BY point_key, config_hash, code_version) m ON w.id = m.id ORDER BY w.id")]
         if keys is not None:
@@ -153,7 +217,7 @@ class Store:
 
     def latest_rows(self) -> list[dict[str, Any]]:
         """The newest row of each (point_key, config_hash), whatever code walked it: what --redraw draws."""
-        return [dict(r) for r in self.db.execute(
+        return [dict(r) for r in self._all(
             "SELECT w.* FROM walks w JOIN (SELECT max(id) AS id FROM walks "
             "GROUP BY point_key, config_hash) m ON w.id = m.id ORDER BY w.id")]
 
