@@ -23,6 +23,7 @@ from controller.cli import main
 SECONDS = 1.0
 RATE_HZ = 500.0  # the bench's default rate
 DEADLINES = int(SECONDS * RATE_HZ)
+HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
 
 
 def _bench(*extra):
@@ -69,15 +70,16 @@ def test_bench_loop_can_step_the_world_in_the_loops_thread_for_comparison(runs):
 def test_a_write_to_the_world_in_its_own_process_only_sends_while_in_the_loops_thread_it_is_the_physics():
     """Why the two runs' write p50 differ (the bench prints both): with the world's process stopped, a
     write still returns (a write that stepped the physics would wait for it, and fail after the reply
-    timeout), and the period it sent arrives once the process runs again; in the loop's thread the write
+    timeout, here the hang guard), and the period it sent arrives once the process runs again; in the loop's thread the write
     returns with the world one control period further."""
     from controller.backend import Command
-    from controller.cli.sim_setup import build_sim
+    from controller.cli.sim_setup import build_sim, sim_spec
     from controller.config import load_config
+    from sim.process import SimProcessBackend
 
     cfg = load_config()
     period_s = 1.0 / RATE_HZ
-    remote = build_sim(cfg, process=True).backend
+    remote = SimProcessBackend(sim_spec(cfg), reply_timeout_s=HANG_GUARD_S)  # as build_sim(process=True)
     try:
         start = remote.open(period_s)
         os.kill(remote.pid, signal.SIGSTOP)

@@ -5,7 +5,8 @@ must give bit-identical states and the same ground truth.
 
 Every test starts a child process: the module is ``slow``. No test judges how fast anything is: a dead
 or hung child is told apart by what the backend says and by the child's state, and a bounded wait
-(``HANG_GUARD_S``) only turns a hang into a failure.
+(``HANG_GUARD_S``, also the reply timeout where no timeout is under test) only turns a hang into a
+failure.
 """
 
 import os
@@ -79,7 +80,7 @@ def test_the_same_commands_give_bit_identical_states_and_truth_to_the_in_process
         expected = _run(local, world.spawn.joint_pos_rad)
     finally:
         local.close()
-    with SimProcessBackend(spec) as remote:
+    with SimProcessBackend(spec, reply_timeout_s=HANG_GUARD_S) as remote:
         assert isinstance(remote, Backend) and remote.lockstep
         assert np.array_equal(remote.spawn.joint_pos_rad, world.spawn.joint_pos_rad)
         got = _run(remote, remote.spawn.joint_pos_rad)
@@ -102,7 +103,7 @@ def test_the_same_commands_give_bit_identical_states_and_truth_to_the_in_process
 
 
 def test_latest_truth_rides_back_with_the_states_one_period_behind(spec):
-    with SimProcessBackend(spec) as b:
+    with SimProcessBackend(spec, reply_timeout_s=HANG_GUARD_S) as b:
         b.open(PERIOD_S)
         assert b.truth.latest.t_s == 0.0
         for k in range(1, 4):
@@ -118,7 +119,7 @@ def test_latest_truth_rides_back_with_the_states_one_period_behind(spec):
 
 
 def test_a_bad_command_is_refused_in_the_caller_and_nothing_reaches_the_physics(spec):
-    with SimProcessBackend(spec) as b:
+    with SimProcessBackend(spec, reply_timeout_s=HANG_GUARD_S) as b:
         b.open(PERIOD_S)
         q = b.spawn.joint_pos_rad.copy()
         q[4] = np.nan
@@ -132,7 +133,7 @@ def test_a_bad_command_is_refused_in_the_caller_and_nothing_reaches_the_physics(
 
 
 def test_an_error_inside_the_child_comes_back_as_a_backend_error_and_the_child_keeps_serving(spec):
-    with SimProcessBackend(spec) as b:
+    with SimProcessBackend(spec, reply_timeout_s=HANG_GUARD_S) as b:
         with pytest.raises(BackendError, match="sim process: .*not a whole number of physics steps"):
             b.open(0.0015)
         assert b.open(PERIOD_S).t_s == 0.0
@@ -196,7 +197,7 @@ def test_a_hung_child_times_out_and_close_still_reaps_it(spec):
 
 
 def test_close_before_open_and_twice_is_safe(spec):
-    b = SimProcessBackend(spec)
+    b = SimProcessBackend(spec, reply_timeout_s=HANG_GUARD_S)
     assert os.sched_getscheduler(b.pid) == os.SCHED_BATCH  # a command arriving never preempts the loop
     b.close()
     b.close()
@@ -206,7 +207,7 @@ def test_close_before_open_and_twice_is_safe(spec):
 
 
 def test_a_realtime_world_runs_sched_fifo_or_says_why_not(spec):
-    with SimProcessBackend(spec, rt_priority=10) as b:
+    with SimProcessBackend(spec, reply_timeout_s=HANG_GUARD_S, rt_priority=10) as b:
         if b.warnings:
             assert "SCHED_FIFO priority 10 not granted" in b.warnings[0]
             assert os.sched_getscheduler(b.pid) == os.SCHED_BATCH
