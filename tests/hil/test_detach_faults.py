@@ -57,6 +57,7 @@ def _cycles(rig: Rig, hw: HardwareBackend, n: int, grippers=KEEP):
     return state
 
 
+@pytest.mark.hil  # the real driver against the rig's ptys, a few hundred cycles: not a walk
 def test_after_a_detach_the_driver_reads_an_empty_gripper_and_after_a_silent_one_a_holding_grip(dxl_cfg):
     with _bench(dxl_cfg, "detach:rf@0.1", "detach-silent:lh@0.1") as (rig, hw):
         state = _cycles(rig, hw, 20)  # 80 ms
@@ -79,6 +80,7 @@ def test_after_a_detach_the_driver_reads_an_empty_gripper_and_after_a_silent_one
         assert records["detach-silent:lh@0.1"]["effect"] == "hold released; the gripper still reports holding"
 
 
+@pytest.mark.hil  # the real driver against the rig's ptys, a few hundred cycles: not a walk
 def test_a_silently_lost_gripper_opened_and_closed_through_the_driver_holds_again(dxl_cfg):
     with _bench(dxl_cfg, "detach-silent:lh@0.02") as (rig, hw):
         _cycles(rig, hw, 10)
@@ -92,8 +94,13 @@ def test_a_silently_lost_gripper_opened_and_closed_through_the_driver_holds_agai
         assert len(rig.world.detachments) == 1
 
 
-def test_a_hil_walk_reports_the_detach_like_sim(dxl_cfg):
-    # lh is the first to swing (from ~0.3 s); rf loses its rock at 0.2 s, while it supports
+@pytest.mark.slow
+@pytest.mark.hil
+def test_a_hil_walk_reports_the_detach_like_sim_and_the_controller_reacts_to_it(dxl_cfg):
+    """lh is the first to let go (its release from 0 s, its swing from ~0.2 s); rf loses its rock at 0.2 s,
+    while it supports. The controller reads rf's empty gripper on the next cycle, calls off lh's release
+    (lh closes again: the robot must not stand on two feet), and once lh holds goes to RECOVER for rf. By
+    0.4 s rf is not back: a re-grasp is an open and a close, 0.1 s each, after the recovery starts."""
     s = hil_walk(dxl_cfg, walk_args(faults=("detach:rf@0.2",), rate=RATE_HZ), max_s=0.4)
     # the first event is the injected one (what the controller does about it may add others)
     assert (s["detachments"][0]["limb"], s["detachments"][0]["cause"], s["detachments"][0]["silent"]) == \
@@ -104,9 +111,23 @@ def test_a_hil_walk_reports_the_detach_like_sim(dxl_cfg):
     assert s["hil"]["faults_injected"] == [f]  # one record, in both places
     assert f["fault"] == "detach:rf@0.2" and f["started_s"] == pytest.approx(0.2)
     assert "gripper rf" in f["target"] and f["effect"] == "hold released; the gripper reports empty"
-    # rf cannot be back by 0.4 s (a re-grasp is an open and a close, 0.2 s each, after it is found lost)
-    assert s["holding_at_end"] <= 3
-    assert s["adrift"] is (s["adrift_since_s"] is not None)
+    # found on the first read after the hold went, stamped 0 or 1 control period after it: the driver reads
+    # its clock (the rig's sim time) as a read starts, which races the world's step for the write before
+    (loss,) = s["grip_losses"]
+    assert (loss["limb"], loss["phase"], loss["cause"]) == ("rf", "release", "gripper reports empty")
+    assert 0.0 <= loss["detected_after_s"] <= 1.0 / RATE_HZ + 1e-9
+    assert loss["t_s"] == pytest.approx(0.2 + loss["detected_after_s"])
+    # the reaction: lh's release called off in that same cycle, then RECOVER once lh holds again
+    walk = [(t["limb"], t["from"], t["to"]) for t in s["transitions"]]
+    assert walk == [("lh", "init", "release"), ("lh", "release", "grasp"), ("lh", "grasp", "recover")]
+    cancel, recover = s["transitions"][1], s["transitions"][2]
+    assert cancel["t_s"] == loss["t_s"] and cancel["cause"] == "rf lost: gripper reports empty: cancel release of lh"
+    assert recover["t_s"] > cancel["t_s"] and recover["cause"] == "lh holds; recover: rf lost: gripper reports empty"
+    assert (s["final_phase"], s["steps_completed"], s["recoveries"]) == ("recover", 0, [])  # rf's not done by 0.4 s
+    # three feet hold, rf is being re-opened by the recovery (not supporting: free), nothing else let go
+    assert s["holds_at_end"] == {"lf": "holding", "lh": "holding", "rh": "holding", "rf": "free"}
+    assert s["holding_at_end"] == 3 and not s["adrift"] and s["adrift_since_s"] is None
+    assert [d["limb"] for d in s["detachments"]] == ["rf"]
 
 
 def test_hil_faults_still_raise_hil_error_and_know_the_new_kinds(dxl_cfg):
@@ -118,6 +139,8 @@ def test_hil_faults_still_raise_hil_error_and_know_the_new_kinds(dxl_cfg):
     assert issubclass(HilFaultError, HilError) and issubclass(HilFaultError, FaultError)
 
 
+@pytest.mark.slow
+@pytest.mark.hil
 def test_through_the_real_drivers_a_lost_grip_is_found_and_recovered_like_in_sim():
     """`astroclimb hil --cycles 1 --fault detach:rf@5.0` with hil's own config: the gripper servo reads as
     a closed, empty gripper through the driver, the controller finds rf lost, recovers it, walks on."""
