@@ -58,6 +58,7 @@ def rows_of(out):
 
 # ------------------------------------------------------------------------- the campaign on Ray
 
+@pytest.mark.slow  # real walks on Ray
 def test_four_real_walks_on_local_ray_then_resume_walks_nothing(local_ray, tmp_path, capsys):
     out = tmp_path / "c"
     flags = ["--seeds", "1-2", "--planners", "ramp,baseline", "--cycles", "0", "--out", str(out), "--json", "--quiet",
@@ -115,6 +116,7 @@ def test_four_real_walks_on_local_ray_then_resume_walks_nothing(local_ray, tmp_p
     assert (out / "report.md").exists()
 
 
+@pytest.mark.slow  # Ray
 def test_a_walk_that_raises_is_a_failed_row_and_the_grid_grows_on_resume(local_ray, tmp_path):
     out = tmp_path / "c"
     flags = ["--seeds", "1-2", "--cycles", "1", "--out", str(out), "--quiet", "--code-version", PINNED]
@@ -136,6 +138,7 @@ def test_a_walk_that_raises_is_a_failed_row_and_the_grid_grows_on_resume(local_r
     assert (doc["walks"], doc["walked"], doc["skipped"], doc["failed"]) == (6, 2, 4, 1)
 
 
+@pytest.mark.slow  # Ray
 def test_a_killed_worker_is_retried_once_then_its_walk_is_a_lost_row(local_ray, tmp_path):
     out = tmp_path / "c"
     log = tmp_path / "attempts.txt"
@@ -155,6 +158,7 @@ def test_a_killed_worker_is_retried_once_then_its_walk_is_a_lost_row(local_ray, 
     assert log.read_text().split().count("baseline-1") == 4
 
 
+@pytest.mark.slow  # Ray
 def test_ctrl_c_keeps_every_finished_row_and_resume_goes_on(local_ray, tmp_path):
     out = tmp_path / "c"
     flags = ["--seeds", "1-3", "--cycles", "1", "--out", str(out), "--quiet", "--code-version", PINNED]
@@ -177,6 +181,7 @@ def test_ctrl_c_keeps_every_finished_row_and_resume_goes_on(local_ray, tmp_path)
 
 # ------------------------------------------------------------------------- the process engine (compare's)
 
+@pytest.mark.slow  # child processes
 def test_the_process_engine_retries_a_dead_child_once(tmp_path):
     log = tmp_path / "attempts.txt"
     grid = build_grid(config=DEFAULT_CONFIG, planners=["baseline"], seeds=[1, 2], hursts=[None],
@@ -218,19 +223,42 @@ def test_a_set_value_is_checked_by_the_config_loader(tmp_path, capsys):
     assert "ramp.swing_clearance_m: expected a number >= 0 and <= 0.05" in err and "got 0.9" in err
 
 
-def test_time_scale_needs_the_config_key(tmp_path, capsys):
-    from dataclasses import fields
+def phase_times(summary, phase):
+    """How long each entry of ``phase`` lasted (s), from the walk's transitions."""
+    ts = summary["transitions"]
+    return [b["t_s"] - a["t_s"] for a, b in zip(ts, ts[1:]) if a["to"] == phase and b["from"] == phase]
 
-    from controller.config import GaitConfig
 
-    if "time_scale" in {f.name for f in fields(GaitConfig)}:  # the key exists: the axis is gait.time_scale
-        grid = build_grid(config=DEFAULT_CONFIG, planners=["ramp"], seeds=[1], hursts=[None], sigmas=[None],
-                          sets={"gait.time_scale": [1.0, 2.0]}, cycles=1, rate_hz=None, out=tmp_path)
-        assert [j.point["sets"] for j in grid.jobs] == [{"gait.time_scale": 1.0}, {"gait.time_scale": 2.0}]
-        return
-    assert main(["campaign", "--out", str(tmp_path / "x"), "--time-scale", "1,2"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--time-scale: this version's config has no [gait] time_scale key" in err[0]
+@pytest.mark.slow  # two real walks on Ray
+def test_time_scale_walks_every_point_at_each_gait_pace(local_ray, tmp_path, capsys):
+    """`--time-scale 1,2` is an axis of the grid: each point walked at the config's [gait] time_scale 1 and 2.
+
+    By hand, from the shipped [gait]: a step is swing_s + unload_s + base_move_s + gripper_s = 1.75 + 0.1 +
+    1.45 + 0.2 = 3.5 s at 1 (the paper's 14 s cycle). At 2 it takes 1.75 s, the gripper's 0.2 s unshrunk,
+    so the swing and the base move take (1.75 - 0.2) / (3.5 - 0.2) = 0.4697 of their times: 0.8220 s and
+    0.6811 s, to a control period (2 ms at 500 Hz)."""
+    out = tmp_path / "c"
+    assert main(["campaign", "--seeds", "1", "--planners", "ramp", "--time-scale", "1,2", "--cycles", "1",
+                 "--out", str(out), "--json", "--quiet", "--code-version", PINNED]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert (doc["walks"], doc["walked"], doc["failed"]) == (2, 2, 0)
+    rows = rows_of(out)
+    by_scale = {json.loads(r["sets"])["gait.time_scale"]: r for r in rows}
+    assert sorted(by_scale) == [1.0, 2.0] and {r["status"] for r in rows} == {"ok"}
+    assert len(doc["rates_by_variant"]) == 2  # the report tells the two paces apart
+    period_s = 1.0 / 500.0
+    factor = (3.5 / 2 - 0.2) / (3.5 - 0.2)
+    for scale, (swing_s, base_move_s) in {1.0: (1.75, 1.45), 2.0: (1.75 * factor, 1.45 * factor)}.items():
+        row = by_scale[scale]
+        summary = json.loads(row["summary"])
+        assert summary["steps_completed"] == 4 and summary["detachments"] == []
+        swings, base_moves = phase_times(summary, "swing"), phase_times(summary, "base_move")
+        assert len(swings) == 4 and len(base_moves) == 4
+        assert swings == pytest.approx([swing_s] * 4, abs=period_s + 1e-9), scale
+        assert base_moves == pytest.approx([base_move_s] * 4, abs=period_s + 1e-9), scale
+        # the row's own `sim` command walks at its pace: its --config holds that time scale
+        argv = shlex.split(row["sim_command"])
+        assert load_config(argv[argv.index("--config") + 1]).gait.time_scale == scale
 
 
 def test_without_ray_campaign_says_how_to_install_it(tmp_path, capsys, monkeypatch):
