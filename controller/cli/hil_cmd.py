@@ -252,8 +252,10 @@ def run_emulate(args: argparse.Namespace, ready: threading.Event | None = None,
                 stop: threading.Event | None = None) -> int:
     """Serve the emulated devices until SIGINT/SIGTERM (or ``--duration``); prints the ports first."""
     import json
+    import math
 
     from controller.cli.sim_cmd import check_sim_args
+    from controller.errors import ConfigError
     from controller.cli.sim_setup import build_sim
     from hil.rig import Rig
 
@@ -261,6 +263,10 @@ def run_emulate(args: argparse.Namespace, ready: threading.Event | None = None,
     rate = args.rate or cfg.loop.rate_hz
     sigma, hurst = getattr(args, "sigma", None), getattr(args, "hurst", None)  # (callers may omit them)
     check_sim_args(argparse.Namespace(cycles=1, sigma=sigma, hurst=hurst, rate=args.rate))
+    duration = getattr(args, "duration", None)
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration: expected a number of seconds > 0 (or no --duration: until stopped), "
+                          f"got {duration}")
     rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=sigma, hurst=hurst),
               rate_hz=rate, faults=faults_of(args),
               wall_clock=True)
