@@ -181,7 +181,9 @@ def walk_summary(result: WalkResult, planner: str) -> dict:
         **grip_summary(c),
         "commands_clamped": c.guard.clamped,
         "commands_rejected": c.guard.rejected,
-        "loop": {"rate_hz": loop.rate_hz, "cycles": loop.cycles, "overruns": loop.overruns,
+        # cycles: every cycle of the walk; window: how many of them (the newest) the percentiles and maxima
+        # cover, fewer than cycles once a walk outlasts the loop's 131,072-cycle ring (262 s at 500 Hz)
+        "loop": {"rate_hz": loop.rate_hz, "cycles": loop.cycles, "window": loop.window, "overruns": loop.overruns,
                  "compute_p50_s": loop.compute_p50_s, "compute_p99_s": loop.compute_p99_s,
                  "compute_max_s": loop.compute_max_s, "lateness_p99_s": loop.lateness_p99_s,
                  "read_p50_s": loop.read_p50_s, "write_p50_s": loop.write_p50_s, "wall_s": loop.wall_s,
