@@ -101,6 +101,10 @@ def test_sim_cycles_5_the_readmes_main_job_walks_20_steps_without_losing_a_grasp
     # the human summary a user reads says the same
     assert "steps completed     20 of 20  (ended in done)" in sim_cmd.human_summary(w.summary)
     assert "detachments         0" in sim_cmd.human_summary(w.summary)
+    # 5 cycles (35,000 control cycles) fit the loop's 131,072-cycle ring: its figures cover the whole walk
+    loop = w.summary["loop"]
+    assert loop["cycles"] == pytest.approx(w.summary["sim_time_s"] * CFG.loop.rate_hz, abs=2)
+    assert loop["window"] == loop["cycles"] < 131_072
 
 
 def test_each_of_five_cycles_lasts_the_gait_period_and_advances_the_base_one_stride(walks):
