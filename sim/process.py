@@ -70,6 +70,7 @@ class SimSpec:
     height_m: float = 0.11
     grasped: bool = True
     truth_every: int = 1
+    truth_history: int | None = None  # samples the truth keeps (None: all; its summary counts every one)
     record_truth: bool = True  # False: the truth keeps its first sample (benchmarks of the backend alone)
     faults: tuple[FaultSpec, ...] = ()  # world faults (detach, detach-silent) the backend injects
 
@@ -84,7 +85,7 @@ class SimSpec:
                       foot_x_m=self.foot_x_m, foot_y_m=self.foot_y_m, height_m=self.height_m,
                       grasped=self.grasped)
         try:
-            truth = GroundTruth(world, every=self.truth_every)
+            truth = GroundTruth(world, every=self.truth_every, history=self.truth_history)
             hook = truth.record if (self.record_truth and truth_on_period) else None
             backend = SimBackend(world, self.imu, on_period=hook, faults=self.faults)
         except BaseException:

@@ -5,8 +5,11 @@ composition root hands it to whoever scores a run. One :class:`TruthSample` per 
 period: base pose and twist, whole-robot CoM and its acceleration, each foot's hold and contact force,
 attached flags, the GIA margin (``controller.stability.gia_margin`` on the true state), the largest
 hold force over the attached grippers in the period (the paper's "maximum contact force"), and the
-distance walked. Samples are kept as the rows of one growing float64 matrix (the columns in the order
-of :data:`_COLUMNS`), so hours of 500 Hz stay cheap.
+distance walked. Samples are kept as the rows of one float64 matrix (the columns in the order of
+:data:`_COLUMNS`): 832 bytes a sample, 1.5 GB an hour at 500 Hz. So a long walk keeps a bounded
+``history`` (a ring of the newest rows) and folds each row it overwrites into the run's extremes: the
+summary's figures are those of every sample, whatever the history keeps; only :meth:`arrays` is the
+history's. Without ``history`` every row is kept (a report that plots the whole walk).
 
 A sample costs ~50-70 us (it was ~270 us, measured side by side): the world is asked for each quantity
 once (the base pose and velocity the IMU sample already read at this step are not asked again), the
@@ -109,14 +112,23 @@ def sample_from_row(v: np.ndarray) -> "TruthSample":
 class GroundTruth:
     """Records the world's true state every ``every`` control periods (call :meth:`record` each period)."""
 
-    def __init__(self, world: World, every: int = 1) -> None:
+    def __init__(self, world: World, every: int = 1, history: int | None = None) -> None:
         if not isinstance(every, int) or every < 1:
             raise ValueError(f"every must be a whole number >= 1, got {every!r}")
+        if history is not None and (not isinstance(history, int) or history < 2):
+            raise ValueError(f"history must be a whole number of samples >= 2 (or None: all), got {history!r}")
         self.world = world
         self.every = every
+        self.history = history
         self._periods = 0
         self._n = 0
-        self._rows = np.zeros((256, _WIDTH))
+        # a bounded history is allocated once (its pages become resident as they are first written)
+        self._rows = np.zeros((256 if history is None else history, _WIDTH))
+        # the extremes of the rows a bounded history has overwritten
+        self._gone_max_hold = -math.inf
+        self._gone_min_margin = math.inf
+        self._gone_max_body = -math.inf
+        self._t0 = 0.0
         self._gravity = np.array(world.gravity_m_s2, dtype=float)
         pos, _ = world._base_pose_l()
         self._start_xy = (pos[0], pos[1])
@@ -131,11 +143,15 @@ class GroundTruth:
         self._det = [0.0] * 12  # per foot: count, then latest |force|, then injected (the row's last columns)
         self._sample([0.0, 0.0, 0.0], com, com_vel, world._take_peak_l())
 
+    def _slot(self, n: int) -> int:
+        """Where sample ``n`` (0: the first) is or was kept."""
+        return n if self.history is None else n % self.history
+
     @property
     def latest(self) -> TruthSample:
         """The newest sample (built from its row on first request)."""
         if self._latest_n != self._n:
-            self._latest = sample_from_row(self._rows[self._n - 1].copy())
+            self._latest = sample_from_row(self._rows[self._slot(self._n - 1)].copy())
             self._latest_n = self._n
         return self._latest  # type: ignore[return-value]
 
@@ -146,7 +162,7 @@ class GroundTruth:
 
     def latest_row(self) -> np.ndarray:
         """The newest sample as its row of floats (a view: copy it to keep it)."""
-        return self._rows[self._n - 1]
+        return self._rows[self._slot(self._n - 1)]
 
     @property
     def detachments(self) -> list[DetachmentEvent]:
@@ -203,39 +219,63 @@ class GroundTruth:
                 det[8 + i] = 1.0 if e.cause == "injected" else 0.0
             self._det_seen = len(events)
         row += self._det
-        if self._n == len(self._rows):
-            self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
-        r = self._rows[self._n]
+        if self.history is None:
+            if self._n == len(self._rows):
+                self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
+            r = self._rows[self._n]
+        else:
+            r = self._rows[self._n % self.history]
+            if self._n >= self.history:
+                self._fold(r)
+        if self._n == 0:
+            self._t0 = row[0]
         r[:] = row
         r[_AT["gia_margin_m_s2"]] = row_margin(r, _AT["feet_m"], _AT["attached"], _AT["com_m"], _AT["com_acc_m_s2"],
                                               self._gravity, world.mass_kg, world.params.holding_force_n)
         self._n += 1
 
+    def _fold(self, r: np.ndarray) -> None:
+        """Keep the extremes of a row about to be overwritten (a bounded history)."""
+        self._gone_max_hold = max(self._gone_max_hold, r[_AT["max_hold_force_n"]])
+        self._gone_min_margin = min(self._gone_min_margin, r[_AT["gia_margin_m_s2"]])
+        at = _AT["body_contact_force_n"]
+        self._gone_max_body = max(self._gone_max_body, math.sqrt(r[at] * r[at] + r[at + 1] * r[at + 1]
+                                                                 + r[at + 2] * r[at + 2]))
+
+    def _kept(self) -> np.ndarray:
+        """The rows kept, oldest first (a view without a bounded history, or before it wraps)."""
+        if self.history is None or self._n <= self.history:
+            return self._rows[:self._n]
+        i = self._n % self.history
+        return np.concatenate([self._rows[i:], self._rows[:i]])
+
     def arrays(self) -> dict[str, np.ndarray]:
-        """Every recorded sample as columns (copies), first axis time; keys as in TruthSample."""
-        rows = self._rows[:self._n]
+        """The kept samples as columns (copies), first axis time; keys as in TruthSample. Without a
+        ``history`` that is every sample; with one, the newest ``history`` of them."""
+        rows = self._kept()
         out = {}
         for k, shape in _COLUMNS.items():
             at, n = _AT[k], _SIZES[k]
-            col = rows[:, at:at + n].reshape((self._n,) + shape)
+            col = rows[:, at:at + n].reshape((len(rows),) + shape)
             out[k] = col != 0.0 if k == "attached" else col.copy()
         return out
 
     def summary(self) -> TruthSummary:
-        """The run so far in a few figures."""
-        rows = self._rows[:self._n]
+        """The run so far in a few figures (of every sample, a bounded history's overwritten ones too)."""
+        rows = self._rows[:self._n] if self.history is None else self._rows[:min(self._n, self.history)]
+        newest = self._rows[self._slot(self._n - 1)]
 
         def col(k: str) -> np.ndarray:
             return rows[:, _AT[k]:_AT[k] + _SIZES[k]]
 
-        t = col("t_s")[:, 0]
         return TruthSummary(
-            duration_s=float(t[-1] - t[0]), samples=self._n,
-            max_hold_force_n=float(col("max_hold_force_n").max()),
-            min_gia_margin_m_s2=float(col("gia_margin_m_s2").min()),
+            duration_s=float(newest[_AT["t_s"]] - self._t0), samples=self._n,
+            max_hold_force_n=float(max(col("max_hold_force_n").max(), self._gone_max_hold)),
+            min_gia_margin_m_s2=float(min(col("gia_margin_m_s2").min(), self._gone_min_margin)),
             detachments=len(self.world.detachments),
-            distance_walked_m=float(col("distance_walked_m")[-1, 0]),
-            path_length_m=float(col("path_length_m")[-1, 0]),
-            max_body_contact_force_n=float(np.linalg.norm(col("body_contact_force_n"), axis=1).max()),
+            distance_walked_m=float(newest[_AT["distance_walked_m"]]),
+            path_length_m=float(newest[_AT["path_length_m"]]),
+            max_body_contact_force_n=float(max(np.linalg.norm(col("body_contact_force_n"), axis=1).max(),
+                                               self._gone_max_body)),
             holding_at_end=self.world.holding_count, adrift=self.world.adrift,
             adrift_since_s=self.world.adrift_since_s)

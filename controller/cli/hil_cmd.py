@@ -132,7 +132,7 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     :func:`controller.cli.sim_cmd.simulate` (the soak benchmark walks a terrain sized to its walk)."""
     from controller.cli.sim_cmd import check_sim_args, truth_summary
     from controller.cli.telemetry_args import telemetry_maker
-    from controller.cli.sim_setup import build_sim
+    from controller.cli.sim_setup import SUMMARY_TRUTH_HISTORY_S, build_sim, truth_history_rows
     from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
@@ -147,7 +147,8 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
         maker = own_maker = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
     rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                             terrain=terrain, spawn_xy_m=spawn_xy_m),
+                             terrain=terrain, spawn_xy_m=spawn_xy_m,
+                             truth_history=truth_history_rows(SUMMARY_TRUTH_HISTORY_S, rate)),
               rate_hz=rate, faults=faults)
     log = FaultLog()
     steps = 4 * args.cycles

@@ -69,7 +69,7 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     benchmark reads the world's process from it).
     """
     from controller.cli.fault_args import faults_of
-    from controller.cli.sim_setup import build_sim
+    from controller.cli.sim_setup import SUMMARY_TRUTH_HISTORY_S, build_sim, truth_history_rows
     from controller.cli.walk import planner_factory, run_walk, walk_summary, walk_time_limit_s
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
@@ -89,8 +89,11 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     if sim_process is None:
         sim_process = bool(args.realtime)
     # under realtime_os the loop runs SCHED_FIFO (priority 50); the world's process just below it
+    # the summary needs no history (its figures are of every sample); a caller that reads the truth's
+    # series (on_truth) gets all of it
+    history = None if on_truth is not None else truth_history_rows(SUMMARY_TRUTH_HISTORY_S, rate, truth_every)
     setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst, terrain=terrain,
-                      spawn_xy_m=spawn_xy_m, truth_every=truth_every, process=sim_process,
+                      spawn_xy_m=spawn_xy_m, truth_every=truth_every, truth_history=history, process=sim_process,
                       rt_priority=40 if realtime_os else None, faults=faults)
     backend = setup.backend
     steps = 4 * args.cycles

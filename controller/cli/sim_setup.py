@@ -7,6 +7,7 @@ and never reads the controller's config; this module maps ``cfg.sim``, ``cfg.sim
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
 
@@ -83,10 +84,23 @@ def terrain_of(cfg: Config, *, seed: int | None = None, sigma_m: float | None = 
                              seed=t.seed if seed is None else seed)
 
 
+SUMMARY_TRUTH_HISTORY_S = 60.0
+"""Sim time of ground truth a walk keeps when only its summary is wanted (the summary's figures are of
+every sample all the same): 60 s at 500 Hz is 25 MB, where keeping everything grows 1.5 GB an hour."""
+
+
+def truth_history_rows(history_s: float | None, rate_hz: float, truth_every: int = 1) -> int | None:
+    """Samples of ground truth that cover ``history_s`` of sim time (None: keep every sample)."""
+    if history_s is None:
+        return None
+    return max(2, math.ceil(history_s * rate_hz / truth_every))
+
+
 def sim_spec(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | None = None,
              hurst: float | None = None, terrain: HeightMap | None = None,
              spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
              grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
+             truth_history: int | None = None,
              record_truth: bool = True, faults: "Sequence[FaultSpec]" = ()) -> "SimSpec":
     """The picklable recipe of the simulated robot :func:`build_sim` builds (arguments as there)."""
     from sim.process import SimSpec
@@ -97,13 +111,14 @@ def sim_spec(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | N
     return SimSpec(terrain=hm, world=world_params(cfg), imu=imu_params(cfg, seed=seed),
                    spawn_xy_m=tuple(spawn_xy_m), spawn_yaw_rad=spawn_yaw_rad, foot_x_m=st.foot_x_m,
                    foot_y_m=st.foot_y_m, height_m=st.height_m, grasped=grasped, truth_every=truth_every,
-                   record_truth=record_truth, faults=tuple(faults))
+                   truth_history=truth_history, record_truth=record_truth, faults=tuple(faults))
 
 
 def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | None = None,
               hurst: float | None = None, terrain: HeightMap | None = None,
               spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
               grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
+              truth_history: int | None = None,
               record_truth: bool = True, process: bool = False, rt_priority: int | None = None,
               faults: "Sequence[FaultSpec]" = ()) -> SimSetup:
     """The simulated robot on its asteroid, ready for ``backend.open(1 / cfg.loop.rate_hz)``.
@@ -115,6 +130,7 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
         grasped: spawn with all four grippers closed and holding (else open).
         imu_seed: seed of the IMU noise (default: the terrain seed).
         truth_every: record ground truth every this many control periods.
+        truth_history: samples of ground truth kept (None: all; :func:`truth_history_rows`).
         record_truth: False leaves the truth at its first sample (benchmarks of the backend alone).
         process: host the world in its own process (:mod:`sim.process`), for a loop paced to
             wall-clock; the same commands give the same states as in-process.
@@ -125,7 +141,7 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
     """
     spec = sim_spec(cfg, terrain_seed=terrain_seed, sigma_m=sigma_m, hurst=hurst, terrain=terrain,
                     spawn_xy_m=spawn_xy_m, spawn_yaw_rad=spawn_yaw_rad, grasped=grasped, imu_seed=imu_seed,
-                    truth_every=truth_every, record_truth=record_truth, faults=faults)
+                    truth_every=truth_every, truth_history=truth_history, record_truth=record_truth, faults=faults)
     if process:
         from sim.process import SimProcessBackend
 
