@@ -28,6 +28,12 @@ from controller.telemetry import (MODES, SinkSpec, Telemetry, TelemetryError, Te
 from controller.telemetry.sinks import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
 READY_TIMEOUT_S = 30.0
+# how often the telemetry process logs a batch when it records to a file (live modes: Telemetry's 0.1 s,
+# for the viewer). Every send_columns is one chunk, and rerun-sdk keeps about 240 bytes for each chunk a
+# recording stream has sent, until it ends (measured on 0.47: 180,000 chunks of 10 rows grew a process by
+# 39 MB, 18,000 chunks of 100 rows by 4.7 MB; rerun-io/rerun#12623): a file nobody watches live takes
+# 10x fewer, larger chunks. 1 s of rows fits the ring (8192 rows) even at --rerun-hz 0 unpaced.
+SAVE_BATCH_PERIOD_S = 1.0
 from controller.terrain import HeightMap
 
 
@@ -101,8 +107,9 @@ def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loo
     hz = getattr(args, "rerun_hz", None)
     if hz is not None and not (hz == 0 or 1.0 <= hz <= 2000.0):
         raise TelemetryError(f"--rerun-hz: expected 0 or a number in [1, 2000] Hz, got {hz}")
+    batch = {"batch_period_s": SAVE_BATCH_PERIOD_S} if spec.mode == "save" else {}
     tel = Telemetry(spec, controller=controller, loop=loop, truth=truth, terrain=terrain,
-                    thresholds=thresholds, announce=announce, series_hz=hz or None, linger=linger).start()
+                    thresholds=thresholds, announce=announce, series_hz=hz or None, linger=linger, **batch).start()
     # the telemetry process starts (imports, sink, static scene) before the loop does, not beside it
     if not tel.wait_ready(READY_TIMEOUT_S):
         warnings.warn(f"rerun: the telemetry process is not ready after {READY_TIMEOUT_S:.0f} s; the run starts "
