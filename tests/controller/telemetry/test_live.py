@@ -119,7 +119,7 @@ def saved_run(tmp_path_factory, model):
                          terrain=terrain, announce=None).start()
 
     ctrl, backend, loop, tel = run_walk(model, factory)
-    stats = tel.close()
+    stats = tel.close(timeout_s=HANG_GUARD_S)
     return path, ctrl, backend, loop, stats
 
 
@@ -215,7 +215,7 @@ def test_serve_listens_on_127_0_0_1_only_and_prints_the_url():
         assert tel.url == f"rerun+http://127.0.0.1:{port}/proxy"
         assert any(tel.url in s for s in said)
     finally:
-        tel.close()
+        tel.close(timeout_s=HANG_GUARD_S)
 
 
 @pytest.mark.slow
@@ -229,7 +229,7 @@ def test_connect_to_a_closed_port_warns_quickly_and_leaves_control_unchanged(mod
 
     with pytest.warns(TelemetryWarning, match="no viewer answers"):
         _, backend, loop, tel = run_walk(model, factory)
-        stats = tel.close()
+        stats = tel.close(timeout_s=HANG_GUARD_S)
     assert not stats.sink_active and stats.rows_discarded == loop.recorder.count
     assert len(backend.commands) == len(plain.commands)
     for a, b in zip(backend.commands, plain.commands):
@@ -261,7 +261,7 @@ def test_spawn_without_a_display_is_a_warning(monkeypatch):
     with pytest.warns(TelemetryWarning, match="spawn|display|viewer"):
         tel = Telemetry(SinkSpec("spawn", grpc_port=free_port()), announce=None).start()
         assert tel.wait_ready(HANG_GUARD_S)
-        stats = tel.close()
+        stats = tel.close(timeout_s=HANG_GUARD_S)
     assert not stats.sink_active
 
 
@@ -271,7 +271,7 @@ def test_save_to_an_unwritable_path_is_a_warning(tmp_path):
     blocker.write_text("x")
     with pytest.warns(TelemetryWarning):
         tel = Telemetry(SinkSpec("save", path=blocker / "sub" / "run.rrd"), announce=None).start()
-        stats = tel.close()
+        stats = tel.close(timeout_s=HANG_GUARD_S)
     assert not stats.sink_active
 
 
@@ -297,7 +297,7 @@ def test_a_stalled_drain_drops_newest_rows_counts_them_and_keeps_memory_bounded(
     assert grown < 64_000  # the states built above come and go; the ring itself does not grow
     assert tel.ring.pending == 64 and tel.ring.dropped == 5000 - 64
     with pytest.warns(TelemetryWarning, match="dropped 4936 of 5000"):
-        stats = tel.close()
+        stats = tel.close(timeout_s=HANG_GUARD_S)
     assert stats.rows_logged == 64 and stats.rows_dropped == 4936
     rows, _, chunks = temporal_rows(tmp_path / "stalled.rrd")
     assert sorted(column(chunks["/joints/lf_yaw"], "tick")) == list(range(64))  # the oldest were kept
@@ -317,7 +317,7 @@ def test_push_never_raises_on_odd_data_and_nan_is_logged_as_nan(tmp_path):
     tel.on_cycle(4, _state(float("nan")), cmd)  # no usable time: skipped, not a crash
     tel.on_cycle(5, _state(0.010), Command(np.full(12, np.nan)))
     with pytest.warns(TelemetryWarning, match="could not be recorded"):
-        stats = tel.close()
+        stats = tel.close(timeout_s=HANG_GUARD_S)
     assert stats.push_errors == 2
     rows, _, chunks = temporal_rows(path)
     assert rows["/joints/lh_yaw"] == 3  # cycles 0, 1, 5
@@ -341,7 +341,7 @@ def test_flags_default_off_and_a_save_without_a_path_is_an_error(tmp_path):
         telemetry_from_args(_args("--rerun", "connect"))
     tel = telemetry_from_args(_args("--rerun", "save", "--rerun-path", str(tmp_path / "a.rrd")), announce=None)
     assert tel is not None and tel.spec.bind_ip == "127.0.0.1"
-    tel.close()
+    tel.close(timeout_s=HANG_GUARD_S)
     assert (tmp_path / "a.rrd").stat().st_size > 0
 
 
@@ -436,7 +436,7 @@ def test_time_series_can_be_decimated_while_every_gait_event_is_still_logged(tmp
                          series_hz=RATE_HZ / 2).start()
 
     ctrl, backend, loop, tel = run_walk(model, factory)
-    stats = tel.close()
+    stats = tel.close(timeout_s=HANG_GUARD_S)
     n = loop.recorder.count
     rows, _, chunks = temporal_rows(path)
     assert rows["/joints/lf_pitch"] == (n + 1) // 2
@@ -473,7 +473,7 @@ def test_a_killed_telemetry_process_leaves_the_loop_running_and_the_stats_honest
 
     with pytest.warns(TelemetryWarning) as caught:
         _, backend, loop, _ = run_walk(model, factory)
-        stats = made[0].close()
+        stats = made[0].close(timeout_s=HANG_GUARD_S)
     texts = [str(w.message) for w in caught]
     assert len(texts) == 1 and "ended unexpectedly (exit code -9)" in texts[0], texts
     assert len(backend.commands) == len(plain.commands)  # the loop ran every cycle, as without telemetry
@@ -524,7 +524,7 @@ def test_an_event_that_cannot_cross_to_the_telemetry_process_is_one_warning_and_
     # the link fails on the batch that carries the lambda, whether its timer or close() sends it; rows
     # 20-39 come after that event, so none of them is ever vouched for
     with pytest.warns(TelemetryWarning, match="telemetry link failed") as caught:
-        stats = tel.close()
+        stats = tel.close(timeout_s=HANG_GUARD_S)
     assert len(caught) == 1
     assert stats.rows_logged == 20 and stats.rows_dropped == 20
     rows, _, _ = temporal_rows(path)  # a complete file with what was logged
