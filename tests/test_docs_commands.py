@@ -255,6 +255,7 @@ RUNNABLE = sorted({d.argv: d for d in COMMANDS
                   key=lambda d: d.where)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("doc", RUNNABLE, ids=ids(RUNNABLE))
 def test_cheap_documented_command_runs(doc: Documented) -> None:
     """The cheap documented commands (the robot model, checking a shipped config) run and exit 0."""

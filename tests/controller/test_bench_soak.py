@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import mmap
 import os
 import threading
 
@@ -46,11 +47,18 @@ def test_read_process_counts_an_opened_file_and_a_started_thread():
 
 
 def test_read_process_sees_memory_that_is_touched():
+    """64 MB of fresh anonymous memory, every page written (an mmap of its own: the allocator cannot
+    serve it from pages the process already holds)."""
+    size = 64 * 2 ** 20
     rss0, _, _ = read_process(os.getpid())
-    block = np.ones(64 * 2 ** 20, dtype=np.uint8)  # 64 MB, every page written
-    rss1, _, _ = read_process(os.getpid())
+    block = mmap.mmap(-1, size)
+    try:
+        for at in range(0, size, mmap.PAGESIZE):
+            block[at] = 1
+        rss1, _, _ = read_process(os.getpid())
+    finally:
+        block.close()
     assert rss1 - rss0 >= 60.0
-    del block
 
 
 def test_read_process_of_a_process_that_is_gone_is_none():

@@ -91,6 +91,7 @@ def test_a_count_outside_the_trials_is_an_error():
 
 # ---------------------------------------------------------------------------------- the report
 
+@pytest.mark.slow
 def test_the_campaign_that_crashed_gets_its_report_and_figure(tmp_path):
     rows = the_crashing_campaign()
     files = write_campaign_report(tmp_path, rows, {"command": "astroclimb campaign ..."})
@@ -103,6 +104,7 @@ def test_the_campaign_that_crashed_gets_its_report_and_figure(tmp_path):
     assert "## Failed walks" in md and md.count("too rough to spawn on") == 4
 
 
+@pytest.mark.slow
 def test_a_point_where_every_walk_failed_has_no_rate(tmp_path):
     """An error or lost row is neither a success nor a failure of the gait: a point with only those shows
     its failures and no rate (not a rate of 0 %)."""
@@ -117,6 +119,7 @@ def test_a_point_where_every_walk_failed_has_no_rate(tmp_path):
     assert files.figures and files.figures[0].exists()
 
 
+@pytest.mark.slow
 def test_one_walk_per_point_at_rates_0_and_1(tmp_path):
     """One walk a point: each rate is 0 or 1, and its interval is the closed form's."""
     rows = [walk_row("ramp", 1, h, detachments=int(h < 0.3), adrift=h == 0.1) for h in HURSTS]
@@ -160,6 +163,7 @@ def _fill(out, rows) -> None:
     db.close()
 
 
+@pytest.mark.slow
 def test_redraw_of_the_crashed_campaign_prints_one_json_object(tmp_path, capsys):
     _fill(tmp_path, the_crashing_campaign() + [walk_row("ramp", 99, 0.1, status="lost")])
     assert main(["campaign", "--redraw", str(tmp_path), "--json"]) == 0
@@ -171,6 +175,7 @@ def test_redraw_of_the_crashed_campaign_prints_one_json_object(tmp_path, capsys)
     assert (tmp_path / "report.md").exists() and (tmp_path / "campaign.png").exists()
 
 
+@pytest.mark.slow
 def test_redraw_text_says_a_point_without_a_walk_has_no_rate(tmp_path, capsys):
     _fill(tmp_path, [walk_row("ramp", 1, 0.5), walk_row("ramp", 1, 0.1, status="error")])
     assert main(["campaign", "--redraw", str(tmp_path)]) == 0

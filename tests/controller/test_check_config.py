@@ -196,6 +196,7 @@ def test_every_key_the_parser_knows_is_in_the_table():
     assert not missing, f"add these [hardware] keys to KEYS: {', '.join(missing)}"
 
 
+@pytest.mark.slow
 def test_from_the_shell_a_bad_key_is_one_line_and_no_traceback(tmp_path):
     cfg = _setup(tmp_path, Key(DXL, B, "return_delay_s", "", "0.001"), "0.001")
     r = subprocess.run([sys.executable, "-m", "controller.cli", "check-config", "--config", str(cfg)],

@@ -90,6 +90,7 @@ def test_markdown_puts_the_planners_side_by_side_and_flags_forces_over_the_limit
     assert "| 0.30 | 2 | 100 % / 0 % | 4 / 0 | 0.950 / 0.450 |" in md
 
 
+@pytest.mark.slow
 def test_report_folder_from_hand_made_runs(tmp_path):
     t = np.linspace(0.0, 10.0, 501)
     runs = [RunResult(s, RunSeries(t, 0.5 + 0.1 * np.sin(t), 0.3 + 0.05 * np.cos(t))) for s in fake_runs()]
@@ -113,6 +114,7 @@ def test_report_folder_from_hand_made_runs(tmp_path):
         RunSeries(t, t[:-1], t)
 
 
+@pytest.mark.slow
 def test_compare_runs_both_planners_and_writes_the_report(tmp_path):
     """A real, short comparison (no steps: the stance only) through the command line, as a user runs it."""
     out = tmp_path / "report"

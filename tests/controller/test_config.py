@@ -90,6 +90,7 @@ def test_config_tables_are_frozen():
         cfg.gait.swing_s = 3.0  # type: ignore[misc]
 
 
+@pytest.mark.slow
 def test_cli_reports_a_bad_config_in_one_line(tmp_path):
     path = write(tmp_path, "[gait]\nstride_m = 5\n")
     proc = subprocess.run([sys.executable, "-m", "controller.cli", "check-config", "--config", str(path)],

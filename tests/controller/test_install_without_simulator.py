@@ -16,6 +16,8 @@ import pytest
 
 from controller.cli.common import missing_extra
 
+pytestmark = pytest.mark.slow  # each test runs the command line in a subprocess
+
 REPO = Path(__file__).resolve().parents[2]
 HARDWARE = REPO / "controller" / "configs" / "hubrobo_hardware.toml"
 BLOCKED = ("pybullet", "matplotlib")

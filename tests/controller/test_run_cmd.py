@@ -14,12 +14,14 @@ def run_cli(*args):
     return subprocess.run([sys.executable, "-m", "controller.cli", "run", *args], capture_output=True, text=True)
 
 
+@pytest.mark.slow
 def test_a_setup_without_hardware_is_refused_naming_the_section():
     proc = run_cli()
     assert proc.returncode == 2
     assert proc.stderr.strip().endswith("hardware: missing: this setup has no [hardware] section")
 
 
+@pytest.mark.slow
 def test_a_missing_serial_port_is_one_error_line_naming_the_port(tmp_path):
     cfg = tmp_path / "robot.toml"
     cfg.write_text(f'extends = "{CONFIG_DIR / "hubrobo_hardware.toml"}"\n'
@@ -38,6 +40,7 @@ def test_the_walks_world_frame_is_the_start_up_pose(model):
     assert stance.base_pos_m[2] == pytest.approx(0.11)
 
 
+@pytest.mark.slow
 def test_run_records_telemetry_without_ground_truth(tmp_path, model):
     """On a robot there is no ground truth: `run --rerun save` records commands, encoders, the gait and
     the loop, and the contact-force series stays empty instead of failing."""

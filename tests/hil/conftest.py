@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -35,3 +36,15 @@ def dxl_cfg() -> Config:
 @pytest.fixture(scope="session")
 def can_cfg() -> Config:
     return calm(load_config(CAN))
+
+
+HIL_DIR = Path(__file__).parent
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Every test in this folder drives the real drivers against the emulated devices: marked ``hil``
+    (``-m hil`` runs them alone, ``-m 'not hil'`` leaves them out). Collection hooks see the whole
+    session's items, so only this folder's are marked."""
+    for item in items:
+        if HIL_DIR in item.path.parents:
+            item.add_marker(pytest.mark.hil)

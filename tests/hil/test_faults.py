@@ -14,6 +14,8 @@ from hil.faults import FaultSpec, load_scenario, parse_fault
 from hil.pty import HilError
 from tests.hil.conftest import walk_args
 
+pytestmark = pytest.mark.slow  # every test walks through the emulators with a fault
+
 
 def run(cfg, *faults: str, max_s: float = 1.0, rate: float | None = 250.0) -> dict:
     s = hil_walk(cfg, walk_args(faults=faults, rate=rate), max_s=max_s)

@@ -3,12 +3,16 @@ collisions: a host packet that arrives while a servo is still answering on the h
 
 from __future__ import annotations
 
+import pytest
+
 from controller.cli.hil_cmd import hil_walk
 from drivers.dynamixel import protocol as p
 from hil.dynamixel_chain import DynamixelChain
 from hil.pty import wire_s
 from hil.rig import DxlLine
 from tests.hil.conftest import walk_args
+
+pytestmark = pytest.mark.slow  # walks through the emulators
 
 
 def test_a_packet_sent_while_a_servo_answers_is_a_collision():

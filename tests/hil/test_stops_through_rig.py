@@ -26,6 +26,8 @@ from controller.backend import GripperState
 from controller.cli.hil_cmd import hil_walk
 from tests.hil.conftest import walk_args
 
+pytestmark = pytest.mark.slow  # every test walks the robot through the rig until a stop
+
 LIMBS = ("lf", "lh", "rh", "rf")
 
 

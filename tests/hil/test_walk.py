@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
 from controller.cli.hil_cmd import hil_walk
 from controller.cli.sim_cmd import simulate
 from tests.hil.conftest import walk_args
+
+pytestmark = pytest.mark.slow  # every test walks the robot through the drivers and the emulators
 
 
 def _limits_kept(s: dict) -> None:

@@ -305,6 +305,7 @@ def test_a_truth_sample_counts_each_foots_lost_grasps_and_a_release_is_not_one(w
     assert s.detach_force_n[RF] == world.detachments[-1].magnitude_n
 
 
+@pytest.mark.slow
 def test_the_process_hosted_sim_carries_the_faults_and_reports_them_at_the_end(flat):
     spec = SimSpec(flat, FAST, faults=(parse_fault("detach:rh@0.013"), parse_fault("detach:lf@0.02"),
                                        parse_fault("detach-silent:lh@0.03")))
@@ -406,6 +407,7 @@ def test_the_fault_flags_list_the_kinds_the_grammar_knows():
     assert fault_args.HOST_KINDS == faults.HOST_KINDS
 
 
+@pytest.mark.slow
 def test_sim_refuses_a_hil_fault_in_one_error_line_before_building_anything():
     import subprocess
     import sys

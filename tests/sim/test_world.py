@@ -101,6 +101,7 @@ def test_spawn_with_yaw_and_away_from_the_origin_keeps_the_stance(small_terrain,
         w.close()
 
 
+@pytest.mark.slow
 def test_robot_standing_with_four_grippers_at_asteroid_gravity_stays_put_for_60_s(small_terrain):
     w = World(small_terrain)
     try:

@@ -22,6 +22,7 @@ import signal
 from multiprocessing.connection import wait
 
 import numpy as np
+import pytest
 
 from controller.backend import GripperCommand
 from controller.planning.step import StanceState
@@ -30,6 +31,8 @@ from controller.runtime.planner_worker import PlanOutcome, PlanStep, ProcessPlan
 
 from .stop_fakes import DT, fake_planner, fake_planner_with_model, very_slow_planner
 from .test_controller import assert_every_command_safe, assert_holding_everything, make, run
+
+pytestmark = pytest.mark.slow  # each test kills a planner process mid-walk
 
 DIED = "planner process died (exit code -9, killed by SIGKILL)"
 

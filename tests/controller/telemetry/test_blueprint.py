@@ -23,6 +23,8 @@ from controller.telemetry import SinkSpec, Telemetry
 
 from .test_live import run_walk
 
+pytestmark = pytest.mark.slow  # a real walk recorded to a file, read back
+
 LIMBS = ("lf", "lh", "rh", "rf")
 
 

@@ -23,6 +23,8 @@ from tests.net import free_port, listening as _listening
 
 from .test_live import _listeners
 
+pytestmark = pytest.mark.slow  # each test starts the command line or a telemetry process
+
 START_S = 180.0  # generous: a cold start imports pybullet, compiles kernels and walks a gait cycle
 
 

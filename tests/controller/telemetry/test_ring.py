@@ -6,6 +6,7 @@ import multiprocessing as mp
 import time
 
 import numpy as np
+import pytest
 
 from controller.telemetry.ring import TelemetryRing
 
@@ -74,6 +75,7 @@ def test_a_full_ring_drops_the_newest_rows_counts_them_and_takes_rows_again_once
     assert ring.slot() is None
 
 
+@pytest.mark.slow
 def test_a_consumer_never_sees_a_torn_row_from_a_producer_in_another_process():
     """A producer process fills rows as fast as it can while this one drains. With the commit order
     reversed (head stored before the row is filled) this setup returns torn rows (about 1 % of them
