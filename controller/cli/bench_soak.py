@@ -33,7 +33,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -284,23 +284,23 @@ def _hooks(sampler: Sampler, maker: Any, progress: bool, label: str, cycles: int
     return make_telemetry, on_cycle
 
 
-def soak_sim(cfg: Any, args: argparse.Namespace, cycles: int, rerun_path: Path | None) -> SoakRun:
-    """Walk `sim` for ``cycles`` gait cycles, the world and the planner each in its own process."""
-    from controller.cli.sim_cmd import simulate
+def _soak(backend: str, cfg: Any, args: argparse.Namespace, cycles: int, rerun_path: Path | None,
+          walk: Callable[..., dict[str, Any]]) -> SoakRun:
+    """One soak walk: the terrain sized to it, the sampler watching its processes, ``walk`` run with the
+    soak's hooks (``walk(walk_args, on_cycle=, make_telemetry=, terrain=, spawn_xy_m=, sampler=)``)."""
     from controller.cli.telemetry_args import telemetry_maker
 
     hm, spawn = soak_terrain(cfg, cycles, seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst)
-    run = SoakRun("sim", cycles, float((hm.z_m.shape[0] - 1) * hm.resolution_m), hm.z_m.nbytes / 2 ** 20)
+    run = SoakRun(backend, cycles, float((hm.z_m.shape[0] - 1) * hm.resolution_m), hm.z_m.nbytes / 2 ** 20)
     walk_args = _walk_args(args, cycles, rerun_path)
     maker = telemetry_maker(walk_args, cfg)
     sampler = Sampler(None, 1.0 / (args.rate or cfg.loop.rate_hz))
     sampler.watch("loop", os.getpid())
-    make_telemetry, on_cycle = _hooks(sampler, maker, not args.quiet, "sim", cycles)
+    make_telemetry, on_cycle = _hooks(sampler, maker, not args.quiet, backend, cycles)
     t0 = time.perf_counter()
     try:
-        run.summary = simulate(cfg, walk_args, on_cycle=on_cycle, make_telemetry=make_telemetry, terrain=hm,
-                               spawn_xy_m=spawn, sim_process=True, planner_process=True,
-                               on_setup=lambda setup: sampler.watch("world", setup.backend.pid))
+        run.summary = walk(walk_args, on_cycle=on_cycle, make_telemetry=make_telemetry, terrain=hm,
+                           spawn_xy_m=spawn, sampler=sampler)
     finally:
         if sampler.running:
             sampler.close()
@@ -311,27 +311,26 @@ def soak_sim(cfg: Any, args: argparse.Namespace, cycles: int, rerun_path: Path |
     return run
 
 
+def soak_sim(cfg: Any, args: argparse.Namespace, cycles: int, rerun_path: Path | None) -> SoakRun:
+    """Walk `sim` for ``cycles`` gait cycles, the world and the planner each in its own process."""
+    from controller.cli.sim_cmd import simulate
+
+    def walk(walk_args: argparse.Namespace, *, sampler: Sampler, **hooks: Any) -> dict[str, Any]:
+        return simulate(cfg, walk_args, sim_process=True, planner_process=True,
+                        on_setup=lambda setup: sampler.watch("world", setup.backend.pid), **hooks)
+
+    return _soak("sim", cfg, args, cycles, rerun_path, walk)
+
+
 def soak_hil(cfg: Any, args: argparse.Namespace, cycles: int) -> SoakRun:
     """Walk `hil` for ``cycles`` gait cycles: the real drivers against the emulated devices (the world and
     the emulators in the loop's process, as `hil` runs them), the planner in its own process."""
     from controller.cli.hil_cmd import hil_walk
 
-    hm, spawn = soak_terrain(cfg, cycles, seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst)
-    run = SoakRun("hil", cycles, float((hm.z_m.shape[0] - 1) * hm.resolution_m), hm.z_m.nbytes / 2 ** 20)
-    walk_args = _walk_args(args, cycles, None)
-    sampler = Sampler(None, 1.0 / (args.rate or cfg.loop.rate_hz))
-    sampler.watch("loop", os.getpid())
-    make_telemetry, on_cycle = _hooks(sampler, None, not args.quiet, "hil", cycles)
-    t0 = time.perf_counter()
-    try:
-        run.summary = hil_walk(cfg, walk_args, on_cycle=on_cycle, make_telemetry=make_telemetry, terrain=hm,
-                               spawn_xy_m=spawn, planner_process=True)
-    finally:
-        if sampler.running:
-            sampler.close()
-    run.wall_s = time.perf_counter() - t0
-    run.samples, run.figures, run.gone = sampler.samples, sampler.cycles, sampler.gone
-    return run
+    def walk(walk_args: argparse.Namespace, *, sampler: Sampler, **hooks: Any) -> dict[str, Any]:
+        return hil_walk(cfg, walk_args, planner_process=True, **hooks)
+
+    return _soak("hil", cfg, args, cycles, None, walk)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
