@@ -25,10 +25,20 @@ def one_blas_thread() -> Iterator[None]:
                 os.environ[k] = v
 
 
+TIME_SHARED_VAR = "ASTROCLIMB_HELPERS_TIME_SHARED"
+"""Set to 1, helper processes stay time-shared at the parent's priority (:func:`background` does
+nothing). The test suite sets it: on a host whose every core is busy (CI beside other jobs, the suite
+run with CPU hogs) a SCHED_IDLE process gets no CPU at all, and a test of what telemetry records would
+fail for that, not for what it checks. A robot keeps the default: its helpers below its loop."""
+
+
 def background(niceness: int, idle: bool = False) -> None:
     """Put the calling process below the control loop: ``niceness``, and with ``idle`` Linux's SCHED_IDLE
     (it runs only on a core nothing else wants, and a waking loop preempts it at once; the threads it
-    starts later inherit both). Refusals are ignored: the process then just competes at its nice level."""
+    starts later inherit both). Refusals are ignored: the process then just competes at its nice level.
+    With ``ASTROCLIMB_HELPERS_TIME_SHARED=1`` in the environment it does nothing (:data:`TIME_SHARED_VAR`)."""
+    if os.environ.get(TIME_SHARED_VAR) == "1":
+        return
     try:
         os.nice(niceness)
     except OSError:
