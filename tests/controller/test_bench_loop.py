@@ -19,11 +19,11 @@ from pathlib import Path
 import pytest
 
 from controller.cli import main
+from tests.waiting import HANG_GUARD_S
 
 SECONDS = 1.0
 RATE_HZ = 500.0  # the bench's default rate
 DEADLINES = int(SECONDS * RATE_HZ)
-HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
 
 
 def _bench(*extra):

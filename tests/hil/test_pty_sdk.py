@@ -14,13 +14,13 @@ import json
 import os
 import select
 import threading
-import time
 from contextlib import redirect_stdout
 
 import numpy as np
 import pytest
 
 from controller.cli.hil_cmd import run_emulate
+from tests.waiting import HANG_GUARD_S, wait_for
 from controller.cli.sim_setup import build_sim
 from drivers.dynamixel import protocol as proto
 from drivers.dynamixel.bus import DynamixelBus
@@ -33,17 +33,8 @@ from tests.hil.conftest import DXL
 
 pytestmark = pytest.mark.hil
 
-HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
 PING_ID_1 = bytes.fromhex("FFFFFD0001030001194E")  # the e-manual's Protocol 2.0 ping of ID 1 (10 bytes)
 PING_STATUS_BYTES = 14  # header 4, ID, length 2, instruction, error, model 2, firmware, CRC 2
-
-
-def wait_for(condition, what: str) -> None:
-    """Poll ``condition`` until it holds; fail, naming ``what``, if it does not within the hang guard."""
-    deadline = time.monotonic() + HANG_GUARD_S
-    while not condition():
-        assert time.monotonic() < deadline, f"hang guard: {what} not within {HANG_GUARD_S:g} s"
-        time.sleep(0.001)
 
 
 class HandClock:
@@ -72,14 +63,14 @@ def test_a_reply_is_handed_to_the_host_only_once_its_last_byte_would_have_arrive
     try:
         sent_at_s = clock.now_s
         os.write(host, PING_ID_1)
-        wait_for(lambda: line.stats.rx_bytes == len(PING_ID_1), "the ping read by the device loop")
+        wait_for(lambda: line.stats.rx_bytes == len(PING_ID_1), "the ping read by the device loop", poll_s=0.001)
         with loop.lock:  # held while the loop feeds a device: the answer is scheduled by now
             ((due_s, reply),) = line.outbox
         assert len(reply) == PING_STATUS_BYTES
         assert due_s == pytest.approx(sent_at_s + (10 + 14) * 10 / 57600, abs=1e-12)
         seen = passes[0]
         clock.now_s = due_s - 2 * loop.spin_s  # before its last byte would have arrived
-        wait_for(lambda: passes[0] >= seen + 5, "five passes of the device loop")
+        wait_for(lambda: passes[0] >= seen + 5, "five passes of the device loop", poll_s=0.001)
         with loop.lock:
             assert line.outbox and not _readable(host)  # still on the wire
         clock.now_s = due_s
@@ -161,7 +152,7 @@ def test_robotis_sdk_ping_read_sync_read_sync_write(rig, sdk, monkeypatch):
             v = goal if i == 1 else t
             gw.addParam(i, list(int(v).to_bytes(4, "little", signed=True)))
         assert gw.txPacket() == sdk.COMM_SUCCESS
-        wait_for(lambda: rig.steps != steps0, "the world's step after the goals' sync write")
+        wait_for(lambda: rig.steps != steps0, "the world's step after the goals' sync write", poll_s=0.001)
         assert rig.steps == steps0 + 1
         value, rc, _ = pk.read4ByteTxRx(ph, 1, 116)
         assert rc == sdk.COMM_SUCCESS and value == goal

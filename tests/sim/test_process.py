@@ -21,11 +21,11 @@ from controller.backend import Backend, BackendError, Command, GripperCommand, G
 from sim.backend import CommandError, ImuParams
 from sim.process import SimProcessBackend, SimSpec
 from sim.world import WorldParams
+from tests.waiting import HANG_GUARD_S
 
 pytestmark = pytest.mark.slow
 
 PERIOD_S = 0.002
-HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
 
 
 def _raised_within_hang_guard(action: Callable[[], object]) -> BaseException | None:

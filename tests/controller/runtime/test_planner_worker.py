@@ -11,11 +11,11 @@ import pytest
 from controller.errors import AstroclimbError
 from controller.planning.step import StanceState
 from controller.runtime.planner_worker import PlannerWorker, ProcessPlannerWorker
+from tests.waiting import HANG_GUARD_S
 
 from .fakes import FakePlanner
 
 DT = 0.005
-HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
 WORKERS = [PlannerWorker, pytest.param(ProcessPlannerWorker, marks=pytest.mark.slow)]
 START = StanceState(np.zeros(3), np.array([0, 0, 0, 1.0]), np.linspace(-0.5, 0.5, 12), np.zeros((4, 3)))
 

@@ -18,7 +18,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 import tracemalloc
 from collections import defaultdict
 from pathlib import Path
@@ -35,18 +34,11 @@ from controller.terrain import HeightMap
 from tests.net import free_port
 
 from ..runtime.fakes import FakePlanner
+from tests.waiting import HANG_GUARD_S, wait_for
+
 from ..runtime.test_controller import DT, RATE_HZ, make
 
 DETACH_AT_S = 0.6
-HANG_GUARD_S = 60.0  # a wait this long fails only when something hangs; it never judges speed
-
-
-def wait_for(condition, what: str) -> None:
-    """Poll ``condition`` until it holds; fail, naming ``what``, if it does not within the hang guard."""
-    deadline = time.monotonic() + HANG_GUARD_S
-    while not condition():
-        assert time.monotonic() < deadline, f"hang guard: {what} not within {HANG_GUARD_S:g} s"
-        time.sleep(0.01)
 
 
 class FakeTruth:
