@@ -34,6 +34,7 @@ from hil.faults import FaultError, parse_fault
 from hil.pty import HilError
 from hil.rig import Rig
 from tests.hil.conftest import DXL
+from tests.waiting import HANG_GUARD_S
 from tests.hil.test_servo_semantics import PING, i32, one, packet, read, statuses, sync_write, value, write
 
 JOINT_IDS = range(1, 13)
@@ -117,9 +118,10 @@ def test_a_reboot_takes_no_duration():
 
 
 # ---------------------------------------------------------------------------- unplug:BUS@T:D
-def _poll(condition, tries: int = 4000, every_s: float = 0.005) -> bool:
-    """Poll a device state until it holds (True) or the tries run out (False)."""
-    for _ in range(tries):
+def _poll(condition, every_s: float = 0.005) -> bool:
+    """Poll a device state until it holds (True) or the hang guard runs out (False)."""
+    deadline = time.monotonic() + HANG_GUARD_S
+    while time.monotonic() < deadline:
         if condition():
             return True
         time.sleep(every_s)
@@ -131,7 +133,7 @@ def test_an_unplugged_bus_fails_on_the_hosts_open_port_and_comes_back_at_the_sam
     rig = Rig(dxl_cfg, build_sim(dxl_cfg), rate_hz=500.0, faults=[parse_fault(f"unplug:main@{at}:{lasting}")]).start()
     path = rig.ports()["dynamixel"]
     assert rig.backend_setup().buses[0].port == path and os.path.islink(path)
-    ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=0.5)
+    ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=HANG_GUARD_S)
     try:
         chain = rig.lines["main"].chain
         goals = {i: rig.joint_servo[i - 1].get("goal_position") for i in JOINT_IDS}
@@ -165,7 +167,7 @@ def test_an_unplugged_bus_fails_on_the_hosts_open_port_and_comes_back_at_the_sam
         st = rig.stats()
         assert st["world_clock"]["self_steps"] >= round(lasting / rig.period_s) - 1 and st["unplugs"] == 1
         ser.close()
-        ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=0.5)  # the same path works again
+        ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=HANG_GUARD_S)  # the same path works again
         assert statuses(ask(packet(1, PING), 14))[0][:2] == (1, 0)
         # the servos stayed powered: their state is kept, and servo 1 heard nothing for 20 ms: it fired and
         # holds where it stopped, torque on
@@ -192,7 +194,7 @@ def test_a_line_pulled_and_plugged_back_by_hand_keeps_its_path_and_its_servos(tm
     line = DxlLine("bus", DynamixelChain.of([1]), 4_000_000)
     path = line.link_at(str(tmp_path / "ttyUSB0"))
     loop = DeviceLoop([line]).start()
-    ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=0.5)
+    ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=HANG_GUARD_S)
     try:
         ser.write(write(1, 65, b"\x01"))
         assert statuses(ser.read(11)) == [(1, 0, b"")]
@@ -205,7 +207,7 @@ def test_a_line_pulled_and_plugged_back_by_hand_keeps_its_path_and_its_servos(tm
         with loop.lock:
             line.replug()
         ser.close()
-        ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=0.5)
+        ser = serial.serial_for_url(path, baudrate=4_000_000, timeout=HANG_GUARD_S)
         ser.write(read(1, 65, 1))
         assert statuses(ser.read(12)) == [(1, 0, b"\x01")]  # the servo kept its LED on: it stayed powered
         assert line.unplugs == 1
@@ -308,7 +310,7 @@ def test_a_configurator_session_with_the_robotis_sdk_moves_a_joint_of_hil_emulat
             present, rc, _ = pk.read4ByteTxRx(ph, 1, 132)
             goal = present + 100
             assert rc == sdk.COMM_SUCCESS and pk.write4ByteTxRx(ph, 1, 116, goal) == (sdk.COMM_SUCCESS, 0)
-            assert _poll(lambda: abs(pk.read4ByteTxRx(ph, 1, 132)[0] - goal) <= 3, tries=2000)
+            assert _poll(lambda: abs(pk.read4ByteTxRx(ph, 1, 132)[0] - goal) <= 3)
         finally:
             ph.closePort()
     finally:
