@@ -101,7 +101,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     # against a lockstep simulator run as fast as it goes, time is virtual: waiting for a plan costs no
     # deadline and keeps runs reproducible (a thread is enough). Paced to wall-clock (or on hardware)
     # the loop never waits, and plans in another process so planning never delays a wake-up.
-    if paced if planner_process is None else planner_process:
+    own_process = paced if planner_process is None else planner_process
+    if own_process:
         worker = ProcessPlannerWorker(make_planner, deterministic=not paced and backend.lockstep)
     else:
         worker = PlannerWorker(make_planner, deterministic=backend.lockstep)
