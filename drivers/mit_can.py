@@ -226,17 +226,22 @@ class MitGroup:
 
     def exchange(self, commands: Mapping[int, tuple[float, float, float, float, float]],
                  wait_s: float = 0.001) -> list[MitMotor]:
-        """Send every command, read replies until all arrived or ``wait_s`` passed; the silent motors."""
+        """Send every command, read replies until all arrived or ``wait_s`` passed; the silent motors.
+
+        Replies that have already arrived are read even once ``wait_s`` has passed: a host descheduled
+        past the deadline (a busy robot computer) must not call a motor silent whose reply is waiting."""
         for can_id, cmd in commands.items():
             self.motors[can_id].command(*cmd)
         pending = set(commands)
         deadline = time.monotonic() + wait_s
         while pending:
             left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            msg = self.bus.recv(timeout=left)
-            if msg is None or not msg.data:
+            msg = self.bus.recv(timeout=max(left, 0.0))  # past the deadline: only what is already here
+            if msg is None:
+                if left <= 0:
+                    break
+                continue
+            if not msg.data:
                 continue
             m = self.motors.get(msg.data[0])
             if m is not None and m.accept_frame(msg):

@@ -92,6 +92,17 @@ def test_silent_motor_is_named_and_reported(buses):
         m.command(float("nan"), 0, 0, 0, 0)
 
 
+def test_a_reply_already_waiting_is_read_even_when_the_wait_is_over(buses):
+    """A host descheduled past its wait (a busy robot computer) still takes the replies that arrived:
+    the motor that answered is not silent, and its reply is its state."""
+    host, motor_side = buses
+    m = MitMotor(host, 6, "AK80-6", timeout_s=0.005)
+    group = MitGroup(host, [m])
+    motor_side.send(can.Message(arbitration_id=0, data=pack_reply(m.ranges, 6, 0, 0, 0), is_extended_id=False))
+    assert group.exchange({6: (0, 0, 0, 0, 0)}, wait_s=0.0) == []
+    assert m.last_reply_s is not None
+
+
 def test_a_reply_is_taken_by_its_arbitration_id_not_by_its_first_byte(buses):
     """A command another node sends to motor 2 can start with the byte 0x02 (its position's high byte);
     only frames on the master ID are replies. A short frame on the master ID is ignored, not a crash."""
