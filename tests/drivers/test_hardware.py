@@ -23,12 +23,14 @@ TABLE = tomllib.loads((CONFIG_DIR / "hubrobo_hardware.toml").read_text())["hardw
 I = p.Instruction
 
 
-def make(chain=None, imu=None, **over):
+def make(chain=None, imu=None, clock=None, **over):
+    """The hardware backend on an in-memory chain; ``clock`` is its own (default: the wall clock)."""
     table = dict(TABLE, **over)
     setup = parse_hardware(table, "hubrobo_hardware.toml")
     chain = chain or DynamixelChain.of(range(1, 17), clock=STILL)
     imu = imu or FakeBno055()
-    return HardwareBackend(setup, ports={"main": ChainPort(chain), "imu": imu}), chain, imu
+    kwargs = {} if clock is None else {"clock": clock}
+    return HardwareBackend(setup, ports={"main": ChainPort(chain), "imu": imu}, **kwargs), chain, imu
 
 
 def motion_commands(chain):
@@ -147,7 +149,8 @@ def test_start_up_problems_name_the_device_and_send_nothing(fault, error, match)
 
 
 def test_gripper_close_holds_when_stopped_short_with_current():
-    hb, chain, _ = make()
+    now = [100.0]  # the backend's clock, moved by the test: the grasp is confirmed after settle_s of it
+    hb, chain, _ = make(clock=lambda: now[0])
     hb.open(0.002)
     grip = chain[13]
 
@@ -160,9 +163,7 @@ def test_gripper_close_holds_when_stopped_short_with_current():
     hb.write(Command(np.zeros(12), grippers=(GripperCommand.CLOSE,) + (GripperCommand.KEEP,) * 3))
     assert hb.read().grippers[0] is GripperState.CLOSING
     assert grip.get("goal_current") == round(0.3 / 2.69e-3)  # the current cap was written
-    import time
-
-    time.sleep(0.06)
+    now[0] += 0.06
     assert hb.read().grippers[0] is GripperState.HOLDING
     grip.dynamics = None
     grip.set_present(position_ticks=2048 + round(1.2 / (2 * np.pi / 4096)), moving=0, moving_status=1)
