@@ -67,9 +67,11 @@ def test_past_its_capacity_the_ring_keeps_the_newest_cycles_and_its_figures_are_
         assert p99 == pytest.approx(np.percentile(f[name][kept], 99), rel=1e-12), name
     assert stats.compute_max_s == pytest.approx(f["compute"][kept].max())
     assert stats.lateness_max_s == pytest.approx(f["lateness"][kept].max())
-    # the slow oldest cycles fell out of the window: the figures are the fast cycles' (a ring that still
-    # averaged over everything, or read a stale slot, would show the 1.5 ms cycles in its p99)
-    assert stats.compute_p99_s < 2e-4 < np.percentile(f["compute"], 99)
+    # the slow oldest cycles fell out of the window: none of them is in the figures (a ring that still
+    # counted everything, or read a stale slot, would show them in its p99 and max)
+    slow = set(f["compute"][:n - CAPACITY][f["compute"][:n - CAPACITY] > f["compute"][kept].max()])
+    assert slow and stats.compute_max_s not in slow and stats.compute_p99_s not in slow
+    assert stats.compute_p99_s != np.percentile(f["compute"], 99)
 
 
 def test_at_exactly_its_capacity_nothing_is_dropped_and_one_more_cycle_drops_only_the_oldest():
