@@ -22,7 +22,6 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
-import threading
 from pathlib import Path
 
 import pytest
@@ -35,6 +34,7 @@ from controller.cli.campaign.store import RESULTS_FILE, SCHEMA_VERSION, Store
 from controller.cli.campaign_cmd import campaign
 from controller.config import DEFAULT_CONFIG
 from tests.controller.test_campaign_walks import walk_raising_on_seed_2
+from tests.waiting import wait_for as _wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -79,13 +79,8 @@ def count_rows(results: Path) -> int:
 
 
 def wait_for(condition, what: str) -> None:
-    """Wait until ``condition()`` holds; fail naming ``what`` after the hang guard."""
-    done = threading.Event()
-    for _ in range(int(HANG_GUARD_S / POLL_S)):
-        if condition():
-            return
-        done.wait(POLL_S)
-    pytest.fail(f"hang guard: {what} not after {HANG_GUARD_S} s")
+    """Wait until ``condition()`` holds, up to this file's hang guard (a campaign starts Ray first)."""
+    _wait_for(condition, what, poll_s=POLL_S, guard_s=HANG_GUARD_S)
 
 
 def session_pids(sid: int) -> list[int]:
