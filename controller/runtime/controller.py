@@ -140,7 +140,7 @@ class Controller:
         self._requested_step = 0
         self._base_move_after_recovery = False
         self._refit_generation = 0
-        self._aim = np.zeros(n)  # the target with the hold check's draw on it (preallocated)
+        self._aim = np.zeros(n)  # the smoothed command with the hold check's draw on it (preallocated)
         self._grasp_in_place = False
         self._close_all = False
         self._monitor_stop_since: float | None = None
@@ -273,11 +273,6 @@ class Controller:
         self._set_target(new_phase, state)
         if grip is not None:
             holds.give_way(new_phase, self._measured)
-        aim = self._target
-        check = holds.check
-        if check.active:  # the hold check's draw rides on the target, never into it
-            np.add(self._target, check.offset_rad, out=self._aim)
-            aim = self._aim
         if prof is not None:
             prof.mark(4)
         if new_phase is Phase.ESTOP:
@@ -286,12 +281,19 @@ class Controller:
             if prof is not None:
                 prof.end()
             return Command(self.guard.last_rad.copy(), None, tuple(self._grippers_out), torque_on=False)
+        check = holds.check
         try:
-            smoothed = self.smoother.update(aim, self._target_vel, self._target_acc)
+            smoothed = self.smoother.update(self._target, self._target_vel, self._target_acc)
         except SmoothingError as exc:
             self._hold(t, f"smoothing failed: {exc}")
-            self.smoother.reset(self.guard.last_rad)
+            self.smoother.reset(self.guard.last_rad - check.offset_rad if check.active else self.guard.last_rad)
             smoothed = self.smoother.position_rad
+        if check.active:
+            # the hold check's draw rides on the smoothed command, never into the target or the smoother:
+            # the plan's command stays on its own smooth path (the smoother on target, no Ruckig call),
+            # and a draw that stops where its foot resisted stops there (smoothed, it overshot by a lag)
+            np.add(smoothed, check.offset_rad, out=self._aim)
+            smoothed = self._aim
         if prof is not None:
             prof.mark(5)
         joints = self.guard.safe(smoothed)

@@ -28,8 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import GripperState
+from controller.runtime import grip_kernel
 from controller.runtime.grip_kernel import foot_forces
-from controller.planning.geometry import quintic_blend
+from controller.kernel_arrays import kernel_array
+from controller.runtime import check_kernel as ck
 from controller.runtime.monitor import Reaction, grade
 
 _NOT_HELD = (GripperState.EMPTY, GripperState.FAULT, GripperState.OPEN, GripperState.OPENING, GripperState.JAMMED)
@@ -162,6 +164,7 @@ class HoldEstimator:
         self.max_surplus_n = 0.0  # the largest measured-minus-predicted pull this cycle
         f = params.holding_force_n
         self._thresholds = (params.warn_fraction * f, params.slow_fraction * f, params.stop_fraction * f)
+        grip_kernel.warm_up()  # the kernel loads now, not in the loop's first cycle (~40 ms from the cache)
 
     # ------------------------------------------------------------------ roles
     def support(self, i: int, on: bool, t_s: float, why: str) -> None:
@@ -180,6 +183,11 @@ class HoldEstimator:
     @property
     def lost(self) -> list[int]:
         return [i for i, s in enumerate(self.status) if s is HoldStatus.LOST]
+
+    @property
+    def any_lost(self) -> bool:
+        """A foot is lost (asked every cycle: no list is built)."""
+        return HoldStatus.LOST in self.status
 
     @property
     def any_suspect(self) -> bool:
@@ -376,19 +384,33 @@ class HoldCheck:
 
     def __init__(self, params: GripParams, n_joints: int) -> None:
         self.p = params
-        self.offset_rad = np.zeros(n_joints)  # added to the joint targets while the check runs
+        # added to the smoothed joint command while the check runs (after the smoother: the plan's
+        # command stays on its smooth path, and the draw is exactly what is drawn, stopping where it is)
+        self.offset_rad = np.zeros(n_joints)
         self.active = False
         self.kind = CheckKind.CONFIRM
         self.limbs: list[int] = []
+        self._limbs = np.zeros(0, dtype=np.int64)
         self._dq = np.zeros(n_joints)
         self._q0 = np.zeros(n_joints)
         self._u = np.zeros((0, 3))
+        self._fs = np.zeros((0, ck.FS_COLS))
+        self._ic = np.zeros((0, ck.IC_COLS), dtype=np.int64)
+        self._flags = np.zeros((0, ck.FLAG_COLS), dtype=np.bool_)
+        self._all_fresh = np.ones(n_joints, dtype=np.bool_)  # what "no freshness given" passes to the kernel
+        self._no_jac = np.zeros((max(n_joints // 3, 1), 3, 3))
+        self._params = np.array([params.pull_check_m, params.pull_check_min_n, params.check_noise_k,
+                                 params.check_stiffness_n_m, params.follow_fraction, float(params.check_window)])
         self._releasing = False
         self._t0 = 0.0
         self._t_last = 0.0
+        self._has_joints = False
+        self._lag0_set = False
         self.resisted_n: dict[int, float] = {}
         self.followed_m: dict[int, float] = {}
+        self.stiffness_n_m: dict[int, float] = {}
         self.verdicts: dict[int, CheckVerdict] = {}
+        ck.warm_up()
 
     def start(self, t_s: float, limbs: list[int], feet_base_m: np.ndarray, jacobians: np.ndarray,
               force_n: np.ndarray, centre_of: list[int], settle_s: float = 0.0,
@@ -398,17 +420,21 @@ class HoldCheck:
         in this posture is measured), then draw. ``joints_rad``: the measured joints (the displacement
         evidence; None judges on force alone)."""
         self.limbs = list(limbs)
+        self._limbs = np.array(self.limbs, dtype=np.int64)
         self.kind = kind
         self.active = True
         self._releasing = False
         self._t0 = t_s + settle_s
         self._t_last = self._t0
         self._dq[:] = 0.0
-        self.offset_rad[:] = 0.0
+        self._zero_offset()
         centre = feet_base_m[centre_of].mean(axis=0)
         n = len(limbs)
         self._u = np.zeros((n, 3))
-        self._usable = np.ones(n, dtype=bool)
+        self._fs = np.zeros((n, ck.FS_COLS))
+        self._ic = np.zeros((n, ck.IC_COLS), dtype=np.int64)
+        self._flags = np.zeros((n, ck.FLAG_COLS), dtype=np.bool_)
+        self._flags[:, ck.USABLE] = True
         for k, i in enumerate(limbs):
             d = centre - feet_base_m[i]
             d[2] = 0.0  # along the support, not into or out of it
@@ -421,52 +447,30 @@ class HoldCheck:
                 dq = np.full(3, np.nan)
             if norm <= 1e-9 or not np.all(np.isfinite(dq)) or float(np.max(np.abs(dq))) > 0.2:
                 self._dq[sl] = 0.0  # no draw this foot can make: no evidence of it
-                self._usable[k] = False
+                self._flags[k, ck.USABLE] = False
             else:
                 self._dq[sl] = dq
         self._has_joints = joints_rad is not None
         self._lag0_set = False
-        self._n = np.zeros(n)  # settle samples: the baseline's mean and spread (Welford)
-        self._mean = np.zeros(n)
-        self._m2 = np.zeros(n)
-        self._w = np.zeros(n)
-        self._best = np.zeros(n)
-        self._follow = np.zeros(n)
-        self._held_run = np.zeros(n, dtype=int)
-        self._loose_run = np.zeros(n, dtype=int)
-        self._samples = np.zeros(n, dtype=int)
-        self._reg = np.zeros((n, 4))  # sums of drawn, drawn^2, resisted, drawn*resisted: the hold's stiffness
-        self._passed = np.zeros(n, dtype=bool)
-        self._loose = np.zeros(n, dtype=bool)
         self.resisted_n = {}
         self.followed_m = {}
-        self.stiffness_n_m: dict[int, float] = {}
+        self.stiffness_n_m = {}
         self.verdicts = {}
         self._baseline(force_n)
 
     def threshold_n(self, k: int) -> float:
         """Checked foot ``k``'s force threshold: the floor, or k x the settle's noise, the larger."""
-        noise = math.sqrt(self._m2[k] / (self._n[k] - 1)) if self._n[k] > 1 else 0.0
-        return max(self.p.pull_check_min_n, self.p.check_noise_k * noise)
+        return float(ck.threshold_n(self._fs, k, self.p.pull_check_min_n, self.p.check_noise_k))
 
     def stiffness(self, k: int) -> float:
         """Checked foot ``k``'s resistance against its draw so far, least squares (N/m): a hold is a spring
         (its force grows with the draw); a loose foot reads noise, or the constant friction of a palm that
         slides on the rock, around zero slope. NaN before two distinct draws."""
-        n = self._samples[k]
-        sx, sxx, sy, sxy = self._reg[k]
-        den = n * sxx - sx * sx
-        return (n * sxy - sx * sy) / den if n >= 2 and den > 1e-18 else math.nan
+        return float(ck.stiffness(self._fs, self._ic, k))
 
     def _baseline(self, force_n: np.ndarray) -> None:
-        for k, i in enumerate(self.limbs):
-            x = float(force_n[i] @ self._u[k])
-            if not math.isfinite(x):
-                continue
-            self._n[k] += 1
-            d = x - self._mean[k]
-            self._mean[k] += d / self._n[k]
-            self._m2[k] += d * (x - self._mean[k])
+        """One settle sample of each checked foot's force along its draw (Welford: mean and spread)."""
+        ck.settle_step(self._limbs, self._fs, self._u, kernel_array(force_n))
 
     @property
     def judging(self) -> bool:
@@ -476,11 +480,12 @@ class HoldCheck:
     def update(self, t_s: float, force_n: np.ndarray, joints_rad: np.ndarray | None = None,
                jacobians: np.ndarray | None = None, fresh: np.ndarray | None = None,
                commanded_rad: np.ndarray | None = None) -> bool:
-        """Advance one cycle (sets :attr:`offset_rad`); True on the cycle the verdict is reached (see
-        :attr:`verdicts`, :attr:`resisted_n`, :attr:`followed_m`); the draws are then let go over the
-        following cycles (:attr:`active` until then). ``fresh``: per joint, whether this cycle's reading
-        is new (a stale one is no evidence); ``commanded_rad``: the joints last commanded (draw included),
-        with ``joints_rad`` measured and ``jacobians`` the displacement evidence."""
+        """Advance one cycle (sets :attr:`offset_rad`); True on the cycle the verdict is
+        reached (see :attr:`verdicts`, :attr:`resisted_n`, :attr:`followed_m`); the draws are then let go
+        over the following cycles (:attr:`active` until then). ``fresh``: per joint, whether this cycle's
+        reading is new (a stale one is no evidence); ``commanded_rad``: the joints last commanded (draw
+        included), with ``joints_rad`` measured and ``jacobians`` the displacement evidence. The
+        arithmetic is :func:`controller.runtime.check_kernel.draw_step`."""
         if not self.active:
             return False
         p = self.p
@@ -493,88 +498,51 @@ class HoldCheck:
             self._lag0_set = True
         dw = (t_s - self._t_last) / p.pull_check_s
         self._t_last = t_s
+        verdict = False
         if not self._releasing:
-            full = p.pull_check_m
-            for k, i in enumerate(self.limbs):
-                if not self._usable[k] or self._passed[k] or self._loose[k]:
-                    continue
-                sl = slice(3 * i, 3 * i + 3)
-                if fresh is not None and not fresh[sl].all():
-                    self._w[k] = min(self._w[k] + dw, 1.0)
-                    continue
-                resisted = float(force_n[i] @ self._u[k]) - self._mean[k]
-                if not math.isfinite(resisted):
-                    self._w[k] = min(self._w[k] + dw, 1.0)
-                    continue
-                self._samples[k] += 1
-                if resisted > self._best[k]:
-                    self._best[k] = resisted
-                thr = self.threshold_n(k)
-                followed = math.nan
-                drawn = _smooth(self._w[k]) * full
-                if track and self._lag0_set:
-                    lag = float(self._u[k] @ (jacobians[i] @ (commanded_rad[sl] - joints_rad[sl] - self._q0[sl])))
-                    followed = drawn - lag
-                    if math.isfinite(followed):
-                        self._follow[k] = followed
-                reg = self._reg[k]
-                reg[0] += drawn
-                reg[1] += drawn * drawn
-                reg[2] += resisted
-                reg[3] += drawn * resisted
-                self._held_run[k] = self._held_run[k] + 1 if resisted >= thr else 0
-                springy = self.stiffness(k) >= p.check_stiffness_n_m  # (NaN: not yet)
-                moved = math.isfinite(followed) and followed >= p.follow_fraction * full and not springy
-                self._loose_run[k] = self._loose_run[k] + 1 if moved and resisted < thr else 0
-                if self._held_run[k] >= p.check_window:
-                    self._passed[k] = True
-                elif self._loose_run[k] >= p.check_window:
-                    self._loose[k] = True
-                else:
-                    self._w[k] = min(self._w[k] + dw, 1.0)
-            verdict = all(not self._usable[k] or self._passed[k] or self._loose[k] or self._w[k] >= 1.0
-                          for k in range(len(self.limbs)))
+            q = self._q0
+            verdict = ck.draw_step(
+                self._limbs, self._fs, self._ic, self._flags, self._u, kernel_array(force_n),
+                self._all_fresh if fresh is None else fresh, fresh is not None,
+                kernel_array(jacobians) if track else self._no_jac,
+                kernel_array(commanded_rad) if track else q, kernel_array(joints_rad) if track else q, q,
+                track, dw, self._params)
             if verdict:  # every foot has been judged or drawn the whole way: judge now, then let go
                 self._releasing = True
                 self._judge()
-        else:
-            verdict = False
-            self._w -= 2.0 * dw
-            np.maximum(self._w, 0.0, out=self._w)
-            if not self._w.any():
-                self.offset_rad[:] = 0.0
-                self.active = False
-                return False
-        for k, i in enumerate(self.limbs):
-            w = _smooth(self._w[k])
-            self.offset_rad[3 * i:3 * i + 3] = w * self._dq[3 * i:3 * i + 3]
+        elif not ck.release_step(self._fs, dw):
+            self._zero_offset()
+            self.active = False
+            return False
+        ck.offsets(self._limbs, self._fs, self._dq, self.offset_rad)
         return verdict
 
     def _judge(self) -> None:
         p = self.p
+        fs, ic, flags = self._fs, self._ic, self._flags
+        full = p.follow_fraction * p.pull_check_m
         for k, i in enumerate(self.limbs):
-            self.resisted_n[i] = float(self._best[k])
-            self.followed_m[i] = float(self._follow[k])
-            self.stiffness_n_m[i] = float(self.stiffness(k))
-            if not self._usable[k] or self._samples[k] == 0:
+            follow = float(fs[k, ck.FOLLOW])
+            stiff = self.stiffness(k)
+            self.resisted_n[i] = float(fs[k, ck.BEST])
+            self.followed_m[i] = follow
+            self.stiffness_n_m[i] = stiff
+            if not flags[k, ck.USABLE] or ic[k, ck.SAMPLES] == 0:
                 self.verdicts[i] = CheckVerdict.NO_EVIDENCE
-            elif self._passed[k]:
+            elif flags[k, ck.PASSED]:
                 self.verdicts[i] = CheckVerdict.HELD
-            elif self._loose[k]:
+            elif flags[k, ck.LOOSE]:
                 self.verdicts[i] = CheckVerdict.LOOSE
-            elif self.stiffness(k) >= p.check_stiffness_n_m:  # drawn the whole way: it resisted like a hold
+            elif stiff >= p.check_stiffness_n_m:  # drawn the whole way: it resisted like a hold
                 self.verdicts[i] = CheckVerdict.HELD
             elif self._has_joints:  # drawn the whole way, no window filled, no spring: where did the foot go?
-                self.verdicts[i] = CheckVerdict.LOOSE if self._follow[k] >= p.follow_fraction * p.pull_check_m \
-                    else CheckVerdict.HELD
+                self.verdicts[i] = CheckVerdict.LOOSE if follow >= full else CheckVerdict.HELD
             else:  # force alone: it never resisted
                 self.verdicts[i] = CheckVerdict.LOOSE
 
     def cancel(self) -> None:
         self.active = False
+        self._zero_offset()
+
+    def _zero_offset(self) -> None:
         self.offset_rad[:] = 0.0
-
-
-def _smooth(x: float) -> float:
-    """The quintic blend of ``x`` clipped to [0, 1]: no velocity or acceleration step at either end."""
-    return quintic_blend(min(max(x, 0.0), 1.0))

@@ -96,6 +96,8 @@ class GripWiring:
         self._tare_count = np.zeros(n)  # fresh samples per joint
         self.tared = g.tare_s <= 0.0 or model is None
         self._effort = np.zeros(n)  # this cycle's efforts less the tare (preallocated)
+        self._commanded = np.zeros(n)  # the last command with the hold check's draw (preallocated)
+        self._predicting = True  # grip.predicted_n holds a prediction (NaN-filled once when it ends)
         self.freeze = False  # after a loss: the supporting limbs hold where they are
         self.frozen = np.zeros(n)
         self._pause_since: float | None = None
@@ -132,7 +134,9 @@ class GripWiring:
         if phase in STANDING and not self.check.active:
             g.record_standing()
         if self.check.active:
-            if self.check.update(t, g.force_n, state.joint_pos_rad, g.jacobians, fresh, self.smoother.position_rad):
+            # the joints last commanded, draw included (it rides on the smoothed command: see the controller)
+            np.add(self.smoother.position_rad, self.check.offset_rad, out=self._commanded)
+            if self.check.update(t, g.force_n, state.joint_pos_rad, g.jacobians, fresh, self._commanded):
                 self._check_done(t, phase)
         elif phase in REGRASPING:
             if phase is Phase.RECOVER and self._recovery_started and not self.recovery.active \
@@ -192,10 +196,14 @@ class GripWiring:
             prediction = plan.swing_pulls if phase is Phase.SWING else \
                 plan.base_move_pulls if phase is Phase.BASE_MOVE else None
         if prediction is None:
-            pred.fill(np.nan)
+            if self._predicting:
+                pred.fill(np.nan)
+                self._predicting = False
             return
+        self._predicting = True
         prediction.at(tau_s, pred)
-        pred *= time_scale * time_scale
+        if time_scale != 1.0:
+            pred *= time_scale * time_scale
 
     def tare_step(self, state: RobotState) -> None:
         """INIT, standing still on every hold: one more sample of the efforts at rest. After ``[grip] tare_s``
@@ -316,6 +324,8 @@ class GripWiring:
             self._stop_rate0 = max(time_scale, 1e-3)
             self._stop_t0 = state.t_s
         if self.check.active:
+            # the draw is let go through the smoother (jerk-limited back to the frozen command), not at once
+            self.smoother.shift(self.check.offset_rad)
             self.check.cancel()
             g.checking = False
         if not self.p.grip.recover:
@@ -388,9 +398,9 @@ class GripWiring:
         if old is Phase.CATCH and new is Phase.HOLD:  # CATCH gave up: what it could not catch is named
             for i in g.lost:
                 self._resolve(g.limbs[i], f"not recovered: {self.machine.hold_reason}")
-        if self.measured.tracking and not g.lost and new not in REGRASPING:
+        if self.measured.tracking and not g.any_lost and new not in REGRASPING:
             self.measured.tracking = False
-        self.policy.account(bool(g.lost), moving)
+        self.policy.account(g.any_lost, moving)
 
     def _admit(self, i: int) -> str:
         """The recovery of foot ``i`` begins: the policy's caps, then it is counted."""
@@ -489,7 +499,7 @@ class GripWiring:
                     self._resolve(self.p.limbs[j], f"not recovered: the recovery of {limb} failed first")
             return
         g = self.grip
-        if not g.lost and not g.any_suspect and not self.check.active:
+        if not g.any_lost and not g.any_suspect and not self.check.active:
             self.recovery_done = True
 
     def brake_along_base_move(self, state: RobotState, tau_s: float) -> float:
@@ -527,12 +537,10 @@ class GripWiring:
         np.add(target, give, out=target)
 
     def commanded_into(self, out: np.ndarray) -> None:
-        """Where the smoothed command is, less any hold-check draw riding on it (that is let go). What the
-        guard gave way is in it already: the give starts again from zero."""
+        """Where the smoothed command is, without any hold-check draw riding on it (that is let go). What
+        the guard gave way is in it already: the give starts again from zero."""
         self.give[:] = 0.0
         out[:] = self.smoother.position_rad
-        if self.check.active:
-            out -= self.check.offset_rad
 
     def hold_supports_frozen(self) -> None:
         """Every limb but the step's own holds its frozen joints (targets at rest)."""

@@ -104,6 +104,14 @@ class JointSmoother:
         clip_into(vel, -vmax, vmax, self.velocity_rad_s)
         self.acceleration_rad_s2[:] = 0.0
 
+    def shift(self, delta_rad: np.ndarray) -> None:
+        """Move the command's position by ``delta_rad`` (velocity and acceleration kept), clamped to the
+        limits: a motion that was added to the command after smoothing (a hold check's draw) and now ends
+        is taken over here, so the way back from it is jerk-limited, not a step."""
+        delta = self._checked(delta_rad, "shift")
+        np.add(self.position_rad, delta, out=self._buf)
+        clip_into(self._buf, self.limits.lower_rad, self.limits.upper_rad, self.position_rad)
+
     def update(self, target_rad: np.ndarray, target_vel_rad_s: np.ndarray | None = None,
                target_acc_rad_s2: np.ndarray | None = None) -> np.ndarray:
         """Advance one period toward the target; returns the new (smoothed, in-limits) position.
