@@ -56,7 +56,14 @@ class Trajectory:
 
     def sample_into(self, t_s: float, joints_out: np.ndarray, vel_out: np.ndarray,
                     acc_out: np.ndarray | None = None) -> None:
-        """Linear interpolation at t (clamped to the ends), written into preallocated (12,) arrays.
+        """The setpoint at t (clamped to the ends), written into preallocated (12,) arrays.
+
+        Samples every control period (a swing, no accelerations given): linear interpolation of
+        positions and velocities, the acceleration their difference. Sparser samples with accelerations
+        (a base move every 20 ms): position and velocity are the cubic Hermite spline through the
+        samples and their rates, the acceleration interpolated linearly. Linear interpolation of both
+        there disagrees with itself (the position moves at the chord's rate, not at the velocity given,
+        by up to a/8 dt), and a jerk-limited smoother fed the two corrected that error on every cycle.
 
         Allocation-free on purpose: the control loop calls this every cycle. The acceleration matters:
         an online smoother told to reach a moving target with zero acceleration lags and overshoots.
@@ -64,17 +71,26 @@ class Trajectory:
         k_f = min(max(t_s / self.dt_s, 0.0), len(self.joints_rad) - 1.0)
         k = min(int(k_f), len(self.joints_rad) - 2)
         w = k_f - k
+        if self.joint_acc_rad_s2 is not None:
+            dt = self.dt_s
+            p0, p1 = self.joints_rad[k], self.joints_rad[k + 1]
+            v0, v1 = self.joint_vel_rad_s[k], self.joint_vel_rad_s[k + 1]
+            w2, w3 = w * w, w * w * w
+            joints_out[:] = (2 * w3 - 3 * w2 + 1) * p0 + (w3 - 2 * w2 + w) * dt * v0 \
+                + (3 * w2 - 2 * w3) * p1 + (w3 - w2) * dt * v1
+            vel_out[:] = (6 * (w2 - w) * p0 + 6 * (w - w2) * p1) / dt + (3 * w2 - 4 * w + 1) * v0 \
+                + (3 * w2 - 2 * w) * v1
+            if acc_out is not None:
+                np.multiply(self.joint_acc_rad_s2[k], 1.0 - w, out=acc_out)
+                acc_out += w * self.joint_acc_rad_s2[k + 1]
+            return
         np.multiply(self.joints_rad[k], 1.0 - w, out=joints_out)
         joints_out += w * self.joints_rad[k + 1]
         np.multiply(self.joint_vel_rad_s[k], 1.0 - w, out=vel_out)
         vel_out += w * self.joint_vel_rad_s[k + 1]
         if acc_out is not None:
-            if self.joint_acc_rad_s2 is not None:
-                np.multiply(self.joint_acc_rad_s2[k], 1.0 - w, out=acc_out)
-                acc_out += w * self.joint_acc_rad_s2[k + 1]
-            else:
-                np.subtract(self.joint_vel_rad_s[k + 1], self.joint_vel_rad_s[k], out=acc_out)
-                acc_out /= self.dt_s
+            np.subtract(self.joint_vel_rad_s[k + 1], self.joint_vel_rad_s[k], out=acc_out)
+            acc_out /= self.dt_s
 
 
 @dataclass(frozen=True)

@@ -83,6 +83,33 @@ def test_a_trajectory_sample_is_the_interpolation_plus_the_fading_offset_scaled_
         np.testing.assert_allclose(a, ra, rtol=1e-12, atol=1e-12)
 
 
+def test_a_trajectory_with_accelerations_is_sampled_on_the_cubic_hermite_spline_of_its_samples_and_rates():
+    """A base move comes every 20 ms with rates and accelerations: between samples its position is the
+    cubic Hermite spline through them (scipy's, the reference) and its velocity that spline's slope, so
+    the two agree (the position moves at the velocity given); the acceleration is interpolated."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    k, n, dt = 30, 12, 0.02
+    joints, vel, acc = RNG.normal(0, 1, (k, n)), RNG.normal(0, 1, (k, n)), RNG.normal(0, 1, (k, n))
+    traj = Trajectory(dt, joints, vel, np.zeros((k, 3)), np.zeros((k, 4)), acc)
+    spline = CubicHermiteSpline(np.arange(k) * dt, joints, vel, axis=0)
+    p, v, a = np.zeros(n), np.zeros(n), np.zeros(n)
+    zero = np.zeros(n)
+    for t in (0.0, 0.013, 0.4, 0.411, 0.57, traj.duration_s):
+        for sample in ("kernel", "python"):
+            if sample == "kernel":
+                sample_trajectory(joints, vel, acc, True, t, dt, 1.0, 0.0, zero, 0.0, 0.0, 0.0, p, v, a)
+            else:
+                traj.sample_into(t, p, v, a)
+            np.testing.assert_allclose(p, spline(t), rtol=1e-10, atol=1e-12)
+            if t < traj.duration_s or sample == "python":  # (the kernel puts the end at rest)
+                np.testing.assert_allclose(v, spline(t, 1), rtol=1e-10, atol=1e-10)
+            j = min(int(t / dt), k - 2)
+            w = t / dt - j
+            if t < traj.duration_s:
+                np.testing.assert_allclose(a, (1 - w) * acc[j] + w * acc[j + 1], rtol=1e-12, atol=1e-12)
+
+
 class StepClock:
     """A clock a test moves by hand: each call returns the time it was last set to."""
 
