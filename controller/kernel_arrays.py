@@ -17,6 +17,7 @@ def kernel_array(values: np.ndarray | float, shape: tuple[int, ...] | None = Non
     a = np.asarray(values, dtype=float)
     if shape is not None and a.shape != tuple(shape):
         a = np.broadcast_to(a, shape)
-    if not (a.flags.c_contiguous and a.flags.writeable):
+    flags = a.flags
+    if not (flags.c_contiguous and flags.writeable):
         a = np.array(a, dtype=float, order="C")
     return a

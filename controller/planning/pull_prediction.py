@@ -46,11 +46,27 @@ class PullPrediction:
     def worst_limb(self) -> int:
         return int(np.argmax(self.peak_n)) if self.peak_n.size else -1
 
+    def __post_init__(self) -> None:
+        # the samples are evenly spaced but the last (the motion's end): the control loop finds one by
+        # arithmetic, not a search (it asks every cycle)
+        t = self.t_s
+        step = float(t[1] - t[0]) if len(t) > 1 else 0.0
+        object.__setattr__(self, "_step_s", step if step > 0.0 else 0.0)
+        object.__setattr__(self, "_times", [float(x) for x in t])
+
     def at(self, t_s: float, out: np.ndarray) -> None:
         """Each foot's predicted pull at ``t_s`` along the motion (nearest earlier sample) into ``out``."""
-        k = int(np.searchsorted(self.t_s, t_s, side="right")) - 1
-        k = min(max(k, 0), len(self.t_s) - 1)
-        np.copyto(out, self.pull_n[k])
+        times, step = self._times, self._step_s
+        last = len(times) - 1
+        if step <= 0.0 or not t_s > times[0]:
+            k = 0
+        else:
+            k = min(int((t_s - times[0]) / step), last)
+            while k < last and t_s >= times[k + 1]:
+                k += 1
+            while k > 0 and t_s < times[k]:
+                k -= 1
+        out[:] = self.pull_n[k]
 
 
 def detachment_pull(f_n: np.ndarray, normals: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ writes what it returns into the swing limb's targets.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -50,11 +51,13 @@ class GraspFoot:
         """SWING, every cycle: mid-swing the foot is in the air, so what it reads there is a free foot's
         reading (0 at 1e-6 g with exact sensors; a real servo's offset through the Jacobian otherwise);
         the contact rule judges the landing against it."""
+        if not mid_swing:
+            return
         f = self.grip.force_n[i]
-        if mid_swing and np.all(np.isfinite(f)):
+        if math.isfinite(f[0] + f[1] + f[2]):  # (a sum is non-finite iff a term is, or it overflows)
             self._free_sum += f
             self._free_n += 1
-            self.free_ref_n[:] = self._free_sum / self._free_n
+            np.multiply(self._free_sum, 1.0 / self._free_n, out=self.free_ref_n)
 
     def new_swing(self) -> None:
         self._free_sum[:] = 0.0

@@ -39,7 +39,7 @@ class Reflex:
 
     @property
     def active(self) -> bool:
-        return any(s is not ReflexStage.IDLE for s in self.stage)
+        return self.stage.count(ReflexStage.IDLE) != len(self.stage)  # (asked every cycle: no generator)
 
     def busy(self, i: int) -> bool:
         return self.stage[i] is not ReflexStage.IDLE
