@@ -76,3 +76,14 @@ def test_a_motion_that_would_need_too_slow_a_clock_is_refused_by_name():
 
 def test_with_the_predictive_guard_off_nothing_is_retimed():
     assert GripPolicy(GripParams(predict=False), 4, DT).retime(prediction(20.0), "swing") == (1.0, "")
+
+
+def test_the_prediction_at_a_time_is_its_nearest_earlier_sample_on_an_even_grid_with_a_short_last_step():
+    t = np.array([0.0, 0.02, 0.04, 0.06, 0.07])  # the motion's end closes the grid early
+    pulls = np.arange(5.0)[:, None] * np.ones((1, 4))
+    pred = PullPrediction(t_s=t, pull_n=pulls, peak_n=pulls.max(axis=0))
+    out = np.zeros(4)
+    for when in (-1.0, 0.0, 0.019999, 0.02, 0.05, 0.0650, 0.0699, 0.07, 0.5):
+        pred.at(when, out)
+        expected = min(max(int(np.searchsorted(t, when, side="right")) - 1, 0), 4)
+        np.testing.assert_array_equal(out, pulls[expected])

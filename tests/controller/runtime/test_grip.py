@@ -10,7 +10,8 @@ import pytest
 from controller.backend import GripperState
 from controller.planning.ik_kernel import limb_constants
 from controller.robot.model import RobotModel
-from controller.runtime.grip import GripParams, HoldCheck, HoldEstimator, HoldStatus
+from controller.runtime import check_kernel
+from controller.runtime.grip import CheckVerdict, GripParams, HoldCheck, HoldEstimator, HoldStatus
 from controller.runtime.grip_kernel import foot_forces
 from controller.runtime.monitor import Reaction
 from controller.runtime.recovery import rigid_fit
@@ -248,3 +249,30 @@ def test_a_pull_the_plan_did_not_predict_slows_the_motion_earlier_than_its_size_
         g.update(0.0, stance, efforts_for(model, stance, f), (H,) * 4, moving=False, phase="swing")
         levels[predicted] = g.level
     assert levels[0.45] is Reaction.WARN and levels[0.0] is Reaction.SLOW
+
+
+def test_a_held_foots_draw_stops_where_it_resisted_while_a_loose_one_is_drawn_on(model, stance):
+    """The draw is added to the smoothed command as it is, not smoothed again: the foot that held stays
+    exactly where its window filled (no overshoot that would pull its hold harder), the loose one goes on."""
+    p = GripParams(pull_check_m=0.001, pull_check_s=0.2, pull_check_min_n=0.04)
+    check = HoldCheck(p, 12)
+    feet = model.feet_in_base(stance)
+    J = model.dynamics(model.configuration(stance)).J_m
+    force = np.zeros((4, 3))
+    check.start(0.0, [0, 1], feet, J, force, [0, 1, 2, 3])
+    stiff = {0: 300.0, 1: 0.0}
+    t, held_at = 0.0, None
+    trace = []
+    while check.judging and t < 1.0:
+        t += DT
+        for i in (0, 1):
+            force[i] = stiff[i] * (J[i] @ check.offset_rad[3 * i:3 * i + 3])
+        check.update(t, force)
+        trace.append(check.offset_rad.copy())
+        if held_at is None and check._flags[0, check_kernel.PASSED]:  # foot 0 passed this cycle
+            held_at = len(trace) - 1
+    trace = np.array(trace)
+    assert held_at is not None
+    np.testing.assert_array_equal(trace[held_at:, 0:3], np.broadcast_to(trace[held_at, 0:3], trace[held_at:, 0:3].shape))
+    assert np.linalg.norm(trace[-1, 3:6]) > 2 * np.linalg.norm(trace[held_at, 3:6])  # the loose foot drawn on
+    assert check.verdicts == {0: CheckVerdict.HELD, 1: CheckVerdict.LOOSE}

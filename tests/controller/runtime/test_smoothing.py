@@ -213,3 +213,18 @@ def test_the_limits_follow_the_pace_so_a_faster_plan_passes_unchanged():
         out = np.array([s.update(p, v, a).copy() for p, v, a in zip(*(x[1:] for x in plan))])
         off = np.abs(out - plan[0][1:]).max()
         assert (off < 1e-6) == follows, off
+
+
+def test_a_shift_of_the_command_is_taken_back_jerk_limited_not_in_one_step():
+    """A hold check's draw rides on the smoothed command; cancelled, it is handed to the smoother (shift)
+    so the command comes back to its target within the jerk limit."""
+    s = JointSmoother(3, DT, LIM)
+    s.reset(np.zeros(3))
+    s.shift(np.array([0.002, -0.001, 0.0]))
+    np.testing.assert_allclose(s.position_rad, [0.002, -0.001, 0.0])
+    pos, _ = follow(np.zeros(3), 400, s)
+    pos = np.vstack([[0.002, -0.001, 0.0], pos])
+    jerk = np.diff(pos, n=3, axis=0) / DT ** 3
+    assert np.max(np.abs(jerk)) <= 100.0 * 1.05
+    assert np.max(np.abs(np.diff(pos, axis=0)[0])) < 1e-6  # the first period barely moves
+    np.testing.assert_allclose(pos[-1], 0.0, atol=1e-9)
