@@ -23,6 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
+from controller.planning.geometry import quintic_blend
+
 # fs columns
 W, MEAN, M2, NSET, BEST, FOLLOW, SX, SXX, SY, SXY = range(10)
 FS_COLS = 10
@@ -34,7 +36,8 @@ USABLE, PASSED, LOOSE = range(3)
 FLAG_COLS = 3
 # params, in this order
 P_FULL_M, P_MIN_N, P_NOISE_K, P_STIFF_N_M, P_FOLLOW_FRACTION, P_WINDOW = range(6)
-N_PARAMS = 6
+
+_quintic = njit(cache=True)(quintic_blend)  # the planners' blend, compiled for the kernels here
 
 
 @njit(cache=True)
@@ -58,8 +61,8 @@ def stiffness(fs, ic, k):  # pragma: no cover
 
 @njit(cache=True)
 def _blend(x):  # pragma: no cover
-    x = min(max(x, 0.0), 1.0)
-    return x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
+    """The quintic blend of ``x`` clipped to [0, 1]: no velocity or acceleration step at either end."""
+    return _quintic(min(max(x, 0.0), 1.0))
 
 
 @njit(cache=True)

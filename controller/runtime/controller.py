@@ -518,7 +518,7 @@ class Controller:
                 # left ahead of the limbs (a landing foot still pressing, a grasp closing under strain) is a
                 # closed chain's internal force (one tore lh off 0.1 s into a hold)
                 self._target[:] = self._measured
-                holds.give[:] = 0.0
+
     def _base_move_ready(self, state: RobotState) -> bool:
         """GRASP: once the foot holds, fit the base move to the feet as measured (in the worker, off the
         deadline); the base move may start when that fit is back."""

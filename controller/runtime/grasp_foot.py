@@ -43,9 +43,8 @@ class GraspFoot:
         self._descent_dir = np.zeros(3)
         self._descent_joints = np.zeros(3)
         self._down = np.zeros(3)
-        self._free_sum = np.zeros(3)  # the swing foot's force summed over mid-swing, free in the air ...
+        self._free_sum = np.zeros(3)  # the swing foot's force summed over mid-swing, free in the air
         self._free_n = 0
-        self.free_ref_n = np.zeros(3)  # ... and its mean: the contact rule's reference (a sensor's bias in it)
 
     def note_free(self, i: int, mid_swing: bool) -> None:
         """SWING, every cycle: mid-swing the foot is in the air, so what it reads there is a free foot's
@@ -57,12 +56,16 @@ class GraspFoot:
         if math.isfinite(f[0] + f[1] + f[2]):  # (a sum is non-finite iff a term is, or it overflows)
             self._free_sum += f
             self._free_n += 1
-            np.multiply(self._free_sum, 1.0 / self._free_n, out=self.free_ref_n)
 
     def new_swing(self) -> None:
         self._free_sum[:] = 0.0
         self._free_n = 0
-        self.free_ref_n[:] = 0.0
+
+    def free_reference_n(self, direction: np.ndarray) -> float:
+        """The contact rule's reference along ``direction``: the mean of what the swing foot read free in
+        the air mid-swing (a sensor's bias in it), 0 before any such reading. Asked once per retry or
+        descent cycle, so it is not kept up to date every cycle."""
+        return float(self._free_sum @ direction) / self._free_n if self._free_n else 0.0
 
     def new_grasp(self) -> None:
         """A GRASP begins: its retries probe from the swing's end again."""
@@ -85,7 +88,7 @@ class GraspFoot:
             joints = plan.swing.joints_rad[-1]
             R = quat_to_rot(plan.swing.base_quat_xyzw[-1])
             self._down[:] = R.T @ np.array([0.0, 0.0, -1.0])
-            ref = float(self.free_ref_n @ self._down)
+            ref = self.free_reference_n(self._down)
             if measured is not None and not pressing(self.grip.force_raw_n[i], self._down, ref, self.p.grip.contact_n):
                 self._probe_depth += 1
             down_world = np.array([0.0, 0.0, -self._probe_depth * self.p.grasp_probe_m])
@@ -112,7 +115,7 @@ class GraspFoot:
             self._descent_dir = R.T @ np.array([0.0, 0.0, -1.0])
         # the reference is the free foot's, read mid-swing (one taken now would count a foot already on the
         # rock as free, and push it on)
-        loaded = pressing(self.grip.force_n[i], self._descent_dir, float(self.free_ref_n @ self._descent_dir),
+        loaded = pressing(self.grip.force_n[i], self._descent_dir, self.free_reference_n(self._descent_dir),
                           self.p.grip.contact_n)
         if loaded and measured is not None:
             # touching: stop pushing (on two feet a push turns the whole robot), stay where the foot is

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.backend import GripperState
-from controller.runtime import grip_kernel
-from controller.runtime.grip_kernel import foot_forces
 from controller.kernel_arrays import kernel_array
 from controller.runtime import check_kernel as ck
+from controller.runtime import grip_kernel
+from controller.runtime.grip_kernel import foot_forces
 from controller.runtime.monitor import Reaction, grade
 
 _NOT_HELD = (GripperState.EMPTY, GripperState.FAULT, GripperState.OPEN, GripperState.OPENING, GripperState.JAMMED)

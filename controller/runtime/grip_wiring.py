@@ -51,7 +51,6 @@ class GripWiring:
     ``target_vel``, ``target_acc`` and ``grippers_out`` are the controller's own (filled in place);
     ``hold(t_s, cause)`` holds the robot for a reason the controller found."""
 
-
     def __init__(self, params: ControllerParams, model: RobotModel | None, terrain, machine: GaitStateMachine,
                  smoother: JointSmoother, target: np.ndarray, target_vel: np.ndarray, target_acc: np.ndarray,
                  grippers_out: list[GripperCommand], hold: Callable[[float, str], None],
