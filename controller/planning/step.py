@@ -13,6 +13,9 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from controller.kernel_arrays import kernel_array
+from controller.planning.trajectory_kernel import interpolate_into
+
 if TYPE_CHECKING:
     from controller.planning.pull_prediction import PullPrediction
 
@@ -56,41 +59,18 @@ class Trajectory:
 
     def sample_into(self, t_s: float, joints_out: np.ndarray, vel_out: np.ndarray,
                     acc_out: np.ndarray | None = None) -> None:
-        """The setpoint at t (clamped to the ends), written into preallocated (12,) arrays.
-
-        Samples every control period (a swing, no accelerations given): linear interpolation of
-        positions and velocities, the acceleration their difference. Sparser samples with accelerations
-        (a base move every 20 ms): position and velocity are the cubic Hermite spline through the
-        samples and their rates, the acceleration interpolated linearly. Linear interpolation of both
-        there disagrees with itself (the position moves at the chord's rate, not at the velocity given,
-        by up to a/8 dt), and a jerk-limited smoother fed the two corrected that error on every cycle.
+        """The setpoint at t (clamped to the ends), written into preallocated (12,) float64 arrays, by the
+        rule of :func:`controller.planning.trajectory_kernel.interpolate_into` (linear for samples every
+        control period, cubic Hermite for sparser ones with accelerations).
 
         Allocation-free on purpose: the control loop calls this every cycle. The acceleration matters:
         an online smoother told to reach a moving target with zero acceleration lags and overshoots.
         """
-        k_f = min(max(t_s / self.dt_s, 0.0), len(self.joints_rad) - 1.0)
-        k = min(int(k_f), len(self.joints_rad) - 2)
-        w = k_f - k
-        if self.joint_acc_rad_s2 is not None:
-            dt = self.dt_s
-            p0, p1 = self.joints_rad[k], self.joints_rad[k + 1]
-            v0, v1 = self.joint_vel_rad_s[k], self.joint_vel_rad_s[k + 1]
-            w2, w3 = w * w, w * w * w
-            joints_out[:] = (2 * w3 - 3 * w2 + 1) * p0 + (w3 - 2 * w2 + w) * dt * v0 \
-                + (3 * w2 - 2 * w3) * p1 + (w3 - w2) * dt * v1
-            vel_out[:] = (6 * (w2 - w) * p0 + 6 * (w - w2) * p1) / dt + (3 * w2 - 4 * w + 1) * v0 \
-                + (3 * w2 - 2 * w) * v1
-            if acc_out is not None:
-                np.multiply(self.joint_acc_rad_s2[k], 1.0 - w, out=acc_out)
-                acc_out += w * self.joint_acc_rad_s2[k + 1]
-            return
-        np.multiply(self.joints_rad[k], 1.0 - w, out=joints_out)
-        joints_out += w * self.joints_rad[k + 1]
-        np.multiply(self.joint_vel_rad_s[k], 1.0 - w, out=vel_out)
-        vel_out += w * self.joint_vel_rad_s[k + 1]
-        if acc_out is not None:
-            np.subtract(self.joint_vel_rad_s[k + 1], self.joint_vel_rad_s[k], out=acc_out)
-            acc_out /= self.dt_s
+        acc = self.joint_acc_rad_s2
+        vel = kernel_array(self.joint_vel_rad_s)
+        interpolate_into(kernel_array(self.joints_rad), vel, vel if acc is None else kernel_array(acc),
+                         acc is not None, t_s, self.dt_s, joints_out, vel_out,
+                         vel_out if acc_out is None else acc_out, acc_out is not None)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import numpy as np
 from controller.backend import Command, GripperCommand, GripperState, RobotState
 from controller.kernel_arrays import kernel_array
 from controller.planning.step import StanceState, StepPlan, Trajectory
+from controller.planning.trajectory_kernel import interpolate_into
 from controller.robot.model import RobotModel
 from controller.runtime.gait import GaitInputs, GaitStateMachine, GaitTimeouts, Phase, TERMINAL
 from controller.runtime.grasp_foot import GraspFoot
@@ -124,6 +125,7 @@ class Controller:
         z = np.zeros((2, n))  # load (or compile) the sampling kernel now, not in the first swing
         sample_trajectory(z, z, z, True, 0.0, 1.0, 1.0, 0.0, np.zeros(n), 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n),
                           np.zeros(n))
+        interpolate_into(z, z, z, True, 0.0, 1.0, np.zeros(n), np.zeros(n), np.zeros(n), False)  # (sample_into's)
         self._refit: StepPlan | None = None  # GRASP: the base move fitted to the measured feet
         self._refit_asked = False
         self._grippers_now: tuple[GripperState, ...] = ()

@@ -12,6 +12,8 @@ import math
 
 from numba import njit
 
+from controller.planning.trajectory_kernel import interpolate_into
+
 GUARD_OK, GUARD_CLAMPED, GUARD_REJECTED = 0, 1, 2
 
 
@@ -66,37 +68,23 @@ def monitor_filter(lin_raw, gyro_raw, at_rest, a, period_s, primed, lin, gyro, a
 @njit(cache=True)
 def sample_trajectory(joints, vel, acc, has_acc, t_s, dt_s, scale, scale_dot, offset, keep, dkeep, ddkeep,
                       out_p, out_v, out_a):  # pragma: no cover (compiled)
-    """A plan's setpoint at ``t_s`` (clamped to its ends) by interpolation of its samples (see
-    :meth:`controller.planning.step.Trajectory.sample_into` for which: linear, or cubic Hermite), plus
+    """A plan's setpoint at ``t_s`` (clamped to its ends; between samples by
+    :func:`controller.planning.trajectory_kernel.interpolate_into`: linear, or cubic Hermite), plus
     a fading start offset (``keep * offset``, with its rates), with velocity and acceleration scaled by
     the trajectory clock's rate ``scale`` (a slowed or paused clock) and, on the acceleration, the
     rate's own change ``scale_dot`` (1/s: a clock slowing down decelerates along the path). ``acc`` is used when
     ``has_acc``; otherwise the acceleration is the velocities' difference. At or past the end the
     target is at rest. Into out_p, out_v, out_a (n,). The per-cycle sample: as numpy calls on 12 values
     it was ~10 calls and their temporaries."""
-    last = joints.shape[0] - 1
-    k_f = min(max(t_s / dt_s, 0.0), last * 1.0)
-    k = min(int(k_f), last - 1)
-    w = k_f - k
-    at_end = t_s >= last * dt_s
+    interpolate_into(joints, vel, acc, has_acc, t_s, dt_s, out_p, out_v, out_a, True)
+    at_end = t_s >= (joints.shape[0] - 1) * dt_s
     s2 = scale * scale
-    w2, w3 = w * w, w * w * w
-    h00, h10, h01, h11 = 2.0 * w3 - 3.0 * w2 + 1.0, w3 - 2.0 * w2 + w, 3.0 * w2 - 2.0 * w3, w3 - w2
-    d00, d10, d01, d11 = 6.0 * (w2 - w), 3.0 * w2 - 4.0 * w + 1.0, 6.0 * (w - w2), 3.0 * w2 - 2.0 * w
     for j in range(joints.shape[1]):
-        if has_acc:  # cubic Hermite through the samples and their rates; the acceleration interpolated
-            p0, p1, v0, v1 = joints[k, j], joints[k + 1, j], vel[k, j], vel[k + 1, j]
-            p = h00 * p0 + h10 * dt_s * v0 + h01 * p1 + h11 * dt_s * v1
-            v = (d00 * p0 + d01 * p1) / dt_s + d10 * v0 + d11 * v1
-            a = acc[k, j] * (1.0 - w) + w * acc[k + 1, j]
-        else:
-            p = joints[k, j] * (1.0 - w) + w * joints[k + 1, j]
-            v = vel[k, j] * (1.0 - w) + w * vel[k + 1, j]
-            a = (vel[k + 1, j] - vel[k, j]) / dt_s
-        out_p[j] = p + keep * offset[j]
+        v = out_v[j]
+        out_p[j] += keep * offset[j]
         if at_end:
             out_v[j] = 0.0
             out_a[j] = 0.0
         else:
             out_v[j] = (v + dkeep * offset[j]) * scale
-            out_a[j] = (a + ddkeep * offset[j]) * s2 + (v + dkeep * offset[j]) * scale_dot
+            out_a[j] = (out_a[j] + ddkeep * offset[j]) * s2 + (v + dkeep * offset[j]) * scale_dot

@@ -37,7 +37,7 @@ def test_feet_stay_at_the_measured_anchors_all_along_the_refitted_move(model, pl
     np.testing.assert_allclose(model.feet_in_base(bm.joints_rad[0]), measured, atol=1e-9)
 
 
-def test_linear_interpolation_between_grid_points_keeps_the_feet_within_a_tenth_of_a_millimetre(model, plan):
+def test_interpolation_between_grid_points_keeps_the_feet_within_a_tenth_of_a_millimetre(model, plan):
     refit = refit_base_move(model, plan, model.feet_in_base(plan.base_move.joints_rad[0]), margin_rad=0.0)
     bm = refit.base_move
     joints, vel = np.zeros(12), np.zeros(12)

@@ -59,6 +59,21 @@ def test_the_monitor_filter_is_the_first_order_low_pass_it_replaced():
     np.testing.assert_array_equal(lin, before)  # a bad sample leaves the filter as it was
 
 
+def interpolated(joints, vel, acc, dt, t):
+    """The setpoint by hand, independent of the project's kernel: linear interpolation (np.interp) of
+    samples every period; with accelerations, scipy's cubic Hermite spline and the accelerations np.interp'd."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    times = np.arange(len(joints)) * dt
+    if acc is None:
+        p = np.array([np.interp(t, times, joints[:, j]) for j in range(joints.shape[1])])
+        v = np.array([np.interp(t, times, vel[:, j]) for j in range(joints.shape[1])])
+        k = min(int(t / dt), len(joints) - 2)
+        return p, v, (vel[k + 1] - vel[k]) / dt
+    spline = CubicHermiteSpline(times, joints, vel, axis=0)
+    return spline(t), spline(t, 1), np.array([np.interp(t, times, acc[:, j]) for j in range(joints.shape[1])])
+
+
 @pytest.mark.parametrize("with_acc", [True, False])
 def test_a_trajectory_sample_is_the_interpolation_plus_the_fading_offset_scaled_by_the_clock(with_acc):
     k, n, dt = 40, 12, 0.02
@@ -69,18 +84,17 @@ def test_a_trajectory_sample_is_the_interpolation_plus_the_fading_offset_scaled_
     p, v, a = np.zeros(n), np.zeros(n), np.zeros(n)
     for t in (0.0, 0.013, 0.4, 0.77, traj.duration_s, traj.duration_s + 0.5):
         keep, dkeep, ddkeep, scale, scale_dot = 0.7, -0.3, 0.1, 0.5, -2.5  # a clock slowing at 2.5 /s
-        rp, rv, ra = np.zeros(n), np.zeros(n), np.zeros(n)
-        traj.sample_into(min(t, traj.duration_s), rp, rv, ra)
-        rp += keep * offset
+        rp, rv, ra = interpolated(joints, vel, acc, dt, min(t, traj.duration_s))
+        rp = rp + keep * offset
         ra = (ra + ddkeep * offset) * scale * scale + (rv + dkeep * offset) * scale_dot  # d/dt (v s) = a s^2 + v s'
         rv = (rv + dkeep * offset) * scale
         if t >= traj.duration_s:
             rv[:], ra[:] = 0.0, 0.0
         sample_trajectory(joints, vel, acc if with_acc else vel, with_acc, min(t, traj.duration_s), dt, scale,
                           scale_dot, offset, keep, dkeep, ddkeep, p, v, a)
-        np.testing.assert_allclose(p, rp, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(v, rv, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(a, ra, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(p, rp, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(v, rv, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(a, ra, rtol=1e-10, atol=1e-10)
 
 
 def test_a_trajectory_with_accelerations_is_sampled_on_the_cubic_hermite_spline_of_its_samples_and_rates():
