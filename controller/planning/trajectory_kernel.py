@@ -9,6 +9,9 @@ per-cycle sample (:func:`controller.runtime.cycle_kernels.sample_trajectory`) an
   Linear interpolation of both there disagrees with itself (the position moves at the chord's rate,
   not at the velocity given, by up to a/8 dt), and a jerk-limited smoother fed the two corrected that
   error on every cycle.
+
+Numba caches a kernel by its own file: after editing this one, a stale cache of the kernel that inlines
+it (``sample_trajectory``) is cleared by touching that kernel's file or removing ``__pycache__``.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # inlined into the loop's sample_trajectory: no call between them
 def interpolate_into(joints, vel, acc, has_acc, t_s, dt_s, out_p, out_v, out_a, want_acc):  # pragma: no cover
     """The setpoint at ``t_s`` (clamped to the samples' span) into out_p, out_v (n,) and, when
     ``want_acc``, out_a. joints, vel (K, n) and, when ``has_acc``, acc (K, n): samples ``dt_s`` apart."""
