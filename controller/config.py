@@ -111,6 +111,16 @@ class GaitConfig:
     # stay; the smoothing's acceleration and jerk limits follow the pace (controller.runtime.params)
     time_scale: float = num(1.0, "x", ge=0.25, le=4.0)
     gripper_s: float = num(0.2, "s (the gripper's open plus close time in a step)", ge=0.0, le=2.0)
+    # the goal-directed gait (--goal; controller.planning.navigation): a goal is reached when the base is
+    # within goal_tolerance_m of it (and its yaw within goal_yaw_tolerance_deg, when the goal has one); a
+    # foot moves at most stride_m a step; the feet aim at the stance turn_lead_deg toward the way to go
+    goal_tolerance_m: float = num(0.01, "m", gt=0.0, le=1.0)
+    goal_yaw_tolerance_deg: float = num(3.0, "deg", gt=0.0, le=180.0)
+    turn_lead_deg: float = num(15.0, "deg", gt=0.0, le=45.0)
+    foothold_search_m: float = num(0.04, "m (graspable candidates around a foot's target)", gt=0.0, le=0.2)
+    max_tries: int = num(6, "count (choices planned per step)", ge=1, le=50, integer=True)
+    min_gia_margin: float = num(0.0, "m/s^2 (a chosen step's predicted support margin)", ge=-1e3, le=1e3)
+    min_manipulability: float = num(0.0, "m^3/rad^3 (every limb at a chosen step's end)", ge=0.0)
 
     @property
     def pace_factor(self) -> float:

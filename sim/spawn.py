@@ -10,6 +10,7 @@ A stance the legs cannot reach or a ground too rough to rest on is a :class:`Sim
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -22,8 +23,43 @@ from sim.world_params import SimError, Spawn
 BASE_CLEARANCE_M = 0.002  # the spawn lifts the base at least this far above the terrain
 
 
+SPAWN_SEARCH_M = 0.10  # a spawn that cannot stand where asked tries points this far around it
+SPAWN_SEARCH_STEP_M = 0.01
+
+
+def spawn_candidates(xy: np.ndarray, search_m: float = SPAWN_SEARCH_M,
+                     step_m: float = SPAWN_SEARCH_STEP_M) -> np.ndarray:
+    """(K, 2) points to try after ``xy``: rings of radius step, 2 step, ... search_m, each with 8 x its
+    ring number points from +x counter-clockwise (nearest first, the same order every time)."""
+    out = []
+    for k in range(1, int(round(search_m / step_m)) + 1):
+        n = 8 * k
+        a = 2.0 * math.pi * np.arange(n) / n
+        out.append(np.column_stack([xy[0] + k * step_m * np.cos(a), xy[1] + k * step_m * np.sin(a)]))
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
 class StanceSpawn:
     """The spawn's part of :class:`sim.world.World`."""
+
+    def _spawn_near(self, xy: np.ndarray, yaw: float, fx: float, fy: float, h: float, grasped: bool) -> Spawn:
+        """:meth:`_spawn` at ``xy``, or, where the nominal stance cannot stand there (a foot out of reach,
+        the terrain too rough, a joint past its limit), at the nearest point of :func:`spawn_candidates`
+        where it can; the Spawn says where it was asked for and why it is elsewhere. Raises the first
+        SimError when no point within SPAWN_SEARCH_M will do."""
+        try:
+            return self._spawn(xy, yaw, fx, fy, h, grasped)
+        except SimError as exc:
+            first = exc
+        for c in spawn_candidates(xy):
+            try:
+                spawn = self._spawn(c, yaw, fx, fy, h, grasped)
+            except SimError:
+                continue
+            return dataclasses.replace(spawn, requested_xy_m=(float(xy[0]), float(xy[1])),
+                                       search_note=f"{first}; started {np.linalg.norm(c - xy) * 1e3:.0f} mm away, "
+                                                   f"at {np.round(c, 3).tolist()}")
+        raise SimError(f"{first} (and nowhere within {SPAWN_SEARCH_M * 100:.0f} cm of it)")
 
     def _spawn(self, xy: np.ndarray, yaw: float, fx: float, fy: float, h: float, grasped: bool) -> Spawn:
         """Nominal stance over the terrain, each palm sphere tangent to the ground under it.

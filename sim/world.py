@@ -112,7 +112,7 @@ class World(WorldReads, GripperHolds, StanceSpawn):
         self._tau_l = self._zero_tau
         self.forget_state()  # nothing kept of the robot's state yet (sim.world_reads)
         self._init_holds()
-        self.spawn = self._spawn(np.asarray(spawn_xy_m, dtype=float), float(spawn_yaw_rad),
+        self.spawn = self._spawn_near(np.asarray(spawn_xy_m, dtype=float), float(spawn_yaw_rad),
                                  foot_x_m, foot_y_m, height_m, grasped)
         self._watch_adrift = True
         self._note_holding()  # an ungrasped spawn is adrift from t = 0

@@ -79,6 +79,8 @@ class Spawn:
     joint_pos_rad: np.ndarray  # (12,)
     feet_world_m: np.ndarray  # (4, 3)
     grasped: bool
+    requested_xy_m: tuple[float, float] | None = None  # where the spawn was asked for (None: here)
+    search_note: str = ""  # why it is not there: the requested stance could not be stood on
 
 
 DETACH_CAUSES: tuple[str, ...] = ("pull", "injected")

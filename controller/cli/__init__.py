@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import re
 import sys
 from typing import Sequence
 
@@ -40,9 +41,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# flags whose value is a list of numbers that may start with a minus sign (--goal -0.3,0): argparse takes
+# "-0.3,0" for a flag (only a lone negative number passes as a value), so such a value is joined to its flag
+_SIGNED_LIST_FLAGS = ("--goal", "--start")
+_SIGNED_LIST = re.compile(r"^-\d*\.?\d+(e[-+]?\d+)?(,[-+]?\d*\.?\d+(e[-+]?\d+)?)*$", re.IGNORECASE)
+
+
+def join_signed_values(argv: Sequence[str]) -> list[str]:
+    """``--goal -0.3,0`` as ``--goal=-0.3,0`` (and the same for ``--start``), other arguments as they are."""
+    out: list[str] = []
+    items = list(argv)
+    k = 0
+    while k < len(items):
+        a = items[k]
+        if a in _SIGNED_LIST_FLAGS and k + 1 < len(items) and _SIGNED_LIST.match(items[k + 1]):
+            out.append(f"{a}={items[k + 1]}")
+            k += 2
+            continue
+        out.append(a)
+        k += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_signed_values(sys.argv[1:] if argv is None else argv))
     try:
         return int(args.func(args) or 0)
     except AstroclimbError as exc:

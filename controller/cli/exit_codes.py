@@ -8,12 +8,14 @@ process's return code says how it ended:
 code meaning
 ==== ===================================================================================================
 0    the walk is done (``final_phase`` "done") and every foot is holding (``holds_at_end``; a walk
-     without grip awareness, ``holds_at_end`` None, counts as all holding)
+     without grip awareness, ``holds_at_end`` None, counts as all holding), and a walk sent to a goal
+     (``--goal``) reached it (``goal.reached``)
 2    an error, before or instead of a walk: a bad flag (argparse's own code), a bad config, a device
      that does not answer (:class:`~controller.errors.AstroclimbError`), a missing extra
 3    the walk stopped short: it ended in HOLD (a controlled stop, ``--max-time``, a monitor's stop, a
-     lost grip), or done holding on fewer than all feet, or in any other phase (a walk cut off by the
-     command's own time cap)
+     lost grip, no foothold toward the goal), or done holding on fewer than all feet, or done without
+     reaching its goal (the step limit), or in any other phase (a walk cut off by the command's own
+     time cap)
 4    the walk ended in FAULT (a fatal device fault) or ESTOP (the e-stop input)
 130  interrupted outside the walk (Ctrl-C while it was being set up)
 ==== ===================================================================================================
@@ -33,8 +35,9 @@ FAULT_PHASES = ("fault", "estop")
 
 # the --help epilog of sim, hil and run, laid out as written (HELP_FORMATTER keeps it so)
 EPILOG = """exit status (the summary is printed the same whatever the code):
-  0  the walk is done, every foot holding
-  3  it stopped short: it ended in HOLD, or done holding on fewer than all feet
+  0  the walk is done, every foot holding (and its --goal reached)
+  3  it stopped short: it ended in HOLD, or done holding on fewer than all feet, or
+     done without reaching its --goal
   4  it ended in FAULT or ESTOP
   2  an error before or instead of the walk (a bad flag, config or device)"""
 HELP_FORMATTER = argparse.RawDescriptionHelpFormatter  # flags' help wrapped as usual, the epilog kept as is
@@ -49,6 +52,7 @@ def walk_exit_code(summary: Mapping[str, Any]) -> int:
         return WALK_FAULT
     holds = summary.get("holds_at_end")
     all_holding = holds is None or all(state == "holding" for state in holds.values())
-    if phase == "done" and all_holding:
+    goal = summary.get("goal")
+    if phase == "done" and all_holding and (goal is None or goal.get("reached")):
         return WALK_DONE
     return WALK_STOPPED_SHORT

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from controller.cli.common import (add_config_arg, add_json_arg, add_max_time_arg, check_max_time, config_of,
                                    emit)
@@ -39,8 +42,10 @@ def add_sim_args(p: argparse.ArgumentParser, config: Path = DEFAULT_CONFIG) -> N
     p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the config's)")
     p.add_argument("--realtime", action="store_true", help="pace the lockstep loop to wall-clock (for a viewer)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    from controller.cli.goal_args import add_goal_args
     from controller.cli.telemetry_args import add_rerun_args
 
+    add_goal_args(p)
     add_rerun_args(p)
 
 
@@ -83,7 +88,10 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     from controller.planning.ramp import stance_from_joints
     from controller.robot.model import RobotModel
 
+    from controller.cli.goal_args import check_goals_on_map, goal_request
+
     check_sim_args(args)
+    req = goal_request(args)
     faults = faults_of(args)  # before anything is built: a malformed or hil-only fault is one error line
     if faults:
         from sim.faults import world_faults
@@ -101,19 +109,25 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     # the summary needs no history (its figures are of every sample); a caller that reads the truth's
     # series (on_truth) gets all of it
     history = None if on_truth is not None else truth_history_rows(SUMMARY_TRUTH_HISTORY_S, rate, truth_every)
+    if getattr(args, "start", None) is not None:
+        spawn_xy_m = req.start_xy_m
     setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst, terrain=terrain,
-                      spawn_xy_m=spawn_xy_m, truth_every=truth_every, truth_history=history, process=sim_process,
-                      rt_priority=40 if realtime_os else None, faults=faults)
+                      spawn_xy_m=spawn_xy_m, spawn_yaw_rad=math.radians(req.start_yaw_deg), truth_every=truth_every,
+                      truth_history=history, process=sim_process, rt_priority=40 if realtime_os else None,
+                      faults=faults)
     backend = setup.backend
-    steps = 4 * args.cycles
+    steps = req.max_steps if req.goals else 4 * args.cycles
     try:
         spawn = setup.spawn
         model = RobotModel(cfg.urdf_path)
         initial = stance_from_joints(model, spawn.joint_pos_rad, spawn.base_pos_m, spawn.base_quat_xyzw)
+        if req.goals:
+            check_goals_on_map(req, setup.terrain, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
         if on_setup is not None:
             on_setup(setup)
         backend.open(1.0 / rate)
-        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate),
+        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate,
+                                                                 goals=req.goals),
                           steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=on_cycle,
                           max_s=max_s or walk_time_limit_s(cfg, steps),
                           progress=not args.quiet, make_telemetry=make_telemetry,
@@ -133,9 +147,39 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     from controller.cli.grip_report import add_detection_latency
 
     add_detection_latency(summary)
+    summary["start"] = start_summary(spawn)
+    if req.goals:
+        summary["goal"] = walk_goal_summary(cfg, req, result, summary, setup.truth)
     summary["sim_process"] = not setup.in_process
     summary["warnings"] = summary["warnings"] + list(getattr(backend, "warnings", []))
     return summary
+
+
+def start_summary(spawn: Any) -> dict[str, Any]:
+    """Where the walk started: the base's position and yaw, where it was asked for, and why it is not there
+    (the spawn's search: :meth:`sim.spawn.StanceSpawn._spawn_near`)."""
+    from controller.planning.navigation import base_yaw_rad
+
+    requested = spawn.requested_xy_m
+    return {"base_xy_m": [float(v) for v in spawn.base_pos_m[:2]],
+            "yaw_deg": math.degrees(base_yaw_rad(spawn.base_quat_xyzw)),
+            "requested_xy_m": list(requested) if requested is not None else [float(v) for v in spawn.base_pos_m[:2]],
+            "moved": requested is not None, "note": spawn.search_note}
+
+
+def walk_goal_summary(cfg: Any, req: Any, result: Any, summary: dict[str, Any], truth: Any) -> dict[str, Any]:
+    """The ``goal`` block of a sim or hil walk: the world's truth judges, the controller's estimate beside it."""
+    from controller.cli.goal_args import goal_summary
+
+    c = result.controller
+    latest = truth.latest
+    estimate = c.plan.end if c.plan is not None else c.initial
+    return goal_summary(req, cfg.gait.goal_tolerance_m, cfg.gait.goal_yaw_tolerance_deg,
+                        truth_pos_m=np.asarray(latest.base_pos_m), truth_quat_xyzw=np.asarray(latest.base_quat_xyzw),
+                        estimate=estimate, steps=summary["steps_completed"],
+                        path_length_m=truth.summary().path_length_m, time_s=summary["walking_time_s"],
+                        final_phase=summary["final_phase"],
+                        reason=summary["hold_reason"] or (c.machine.transitions[-1].cause if c.machine.transitions else ""))
 
 
 def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: float, ground_truth: Any,
@@ -188,6 +232,11 @@ def human_summary(r: dict[str, Any]) -> str:
               + (", silent" if d["silent"] else "") + ")" for d in r["detachments"][:8]]
     lines.append(f"  holding at end      {r['holding_at_end']} of 4 feet;  adrift: "
                  + (f"yes, since t = {r['adrift_since_s']:.3f} s" if r["adrift"] else "no"))
+    from controller.cli.goal_args import goal_lines
+
+    if r.get("start", {}).get("moved"):
+        lines.append(f"  start               {r['start']['note']}")
+    lines += goal_lines(r)
     lines += grip_lines(r)
     for f in r["faults_injected"]:
         started = "not reached" if f["started_s"] is None else f"started {f['started_s']:.3f} s"

@@ -41,21 +41,55 @@ class PlannerSpec:
     urdf_path: str
     terrain: Terrain
     params: object  # controller.planning.ramp.PlannerParams
+    navigation: object | None = None  # controller.planning.navigation.NavParams: a goal-directed walk
+    grasp: object | None = None  # its graspability map (None: grasp anywhere)
 
     def __call__(self) -> StepPlanner:
         from controller.planning.ramp import BaselinePlanner, RampPlanner
 
         cls = RampPlanner if self.name == "ramp" else BaselinePlanner
-        return cls(RobotModel(self.urdf_path), self.terrain, self.params)
+        planner = cls(RobotModel(self.urdf_path), self.terrain, self.params)
+        if self.navigation is not None:
+            planner.navigator = navigator_for(planner.model, self.navigation, self.grasp)
+        return planner
 
 
-def planner_factory(name: str, cfg: Config, terrain: Terrain, rate_hz: float) -> PlannerSpec:
-    """What the planning worker calls to build its own planner (and its own RobotModel)."""
+def navigator_for(model: RobotModel, nav: object, grasp: object | None = None):
+    """The goal-directed gait's chooser for ``model``'s limbs (manipulability judged at each step's end)."""
+    from controller.planning.navigation import Navigator
+
+    nominal = model.nominal_feet_base(nav.foot_x_m, nav.foot_y_m, 0.0)  # type: ignore[attr-defined]
+
+    def manipulability(plan) -> np.ndarray:
+        e = plan.end
+        return model.dynamics(model.configuration(e.joints_rad, e.base_pos_m, e.base_quat_xyzw)).manipulability
+
+    return Navigator(model.limbs, nominal, nav, grasp, manipulability)  # type: ignore[arg-type]
+
+
+def navigation_params(cfg: Config, goals: tuple) -> object:
+    """The goal-directed gait's settings for ``goals`` from the config's ``[gait]`` and ``[stance]``."""
+    from controller.planning.navigation import NavParams
+
+    g = cfg.gait
+    return NavParams(goals=tuple(goals), foot_x_m=cfg.stance.foot_x_m, foot_y_m=cfg.stance.foot_y_m,
+                     tolerance_m=g.goal_tolerance_m, yaw_tolerance_deg=g.goal_yaw_tolerance_deg,
+                     max_stride_m=g.stride_m, lead_m=0.625 * g.stride_m, turn_lead_deg=g.turn_lead_deg,
+                     search_radius_m=g.foothold_search_m, max_tries=g.max_tries, min_gia_margin=g.min_gia_margin,
+                     min_manipulability=g.min_manipulability)
+
+
+def planner_factory(name: str, cfg: Config, terrain: Terrain, rate_hz: float, *, goals: tuple = (),
+                    grasp: object | None = None) -> PlannerSpec:
+    """What the planning worker calls to build its own planner (and its own RobotModel); with ``goals``
+    (controller.planning.navigation.Goal) the planner chooses each step's limb and foothold toward them."""
     from controller.planning.ramp import PlannerParams
 
     if name not in PLANNERS:
         raise AstroclimbError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")
-    return PlannerSpec(name, str(cfg.urdf_path), terrain, PlannerParams.from_config(cfg, dt_s=1.0 / rate_hz))
+    nav = navigation_params(cfg, goals) if goals else None
+    return PlannerSpec(name, str(cfg.urdf_path), terrain, PlannerParams.from_config(cfg, dt_s=1.0 / rate_hz),
+                       nav, grasp if goals else None)
 
 
 def walk_time_limit_s(cfg: Config, steps: int) -> float:
@@ -107,6 +141,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
         raise AstroclimbError(f"max time: expected seconds > 0, got {stop_after_s}")
     model = RobotModel(cfg.urdf_path)
     params = controller_params(cfg, model, steps, rate_hz=rate_hz)
+    if getattr(make_planner, "navigation", None) is not None:
+        params = dataclasses.replace(params, navigate=True)
     stop = stop or StopRequests()
     # against a lockstep simulator run as fast as it goes, time is virtual: waiting for a plan costs no
     # deadline and keeps runs reproducible (a thread is enough). Paced to wall-clock (or on hardware)
@@ -196,6 +232,7 @@ def walk_summary(result: WalkResult, planner: str) -> dict:
         "monitor_events": [{"t_s": e.t_s, "level": e.level.name.lower(), "lin_acc_m_s2": e.lin_acc_m_s2,
                             "ang_acc_rad_s2": e.ang_acc_rad_s2} for e in c.monitor.events],
         "plan_errors": list(c.plan_errors),
+        "footholds": [foothold_row(p) for p in c.executed],
         "plan_wall_median_s": float(np.median(plan)),
         "plan_wall_max_s": float(plan.max()),
         **grip_summary(c),
@@ -215,6 +252,17 @@ def walk_summary(result: WalkResult, planner: str) -> dict:
         "warnings": result.warnings,
         "telemetry": result.telemetry,
     }
+
+
+def foothold_row(executed: tuple) -> dict:
+    """One executed step's foothold (the controller's ``(limb, foothold, choice)``): where it landed and,
+    for a goal-directed walk, how it was chosen."""
+    limb, foothold, ch = executed
+    row = {"limb": limb, "xyz_m": [float(v) for v in foothold]}
+    if ch is not None:
+        row.update(target_xy_m=list(ch.target_xy_m), gain_m=ch.gain_m, graspability=ch.score,
+                   candidates=ch.candidates, tried=ch.tried, goal_index=ch.goal_index)
+    return row
 
 
 def hold_check_figures(log: list[tuple]) -> dict:

@@ -188,8 +188,15 @@ class _PlannerBase(ABC):
         figures_kernel.warm_up()
 
     # ------------------------------------------------------------------ the step
-    def plan(self, start: StanceState, limb: str) -> StepPlan:
-        """The step that swings ``limb`` from ``start``; raises PlanningError if none is feasible."""
+    def plan(self, start: StanceState, limb: str, foothold_xy_m: np.ndarray | None = None,
+             forward: np.ndarray | None = None) -> StepPlan:
+        """The step that swings ``limb`` from ``start``; raises PlanningError if none is feasible.
+
+        By default the foot lands a stride along ``heading_deg`` from where it stands and the base keeps its
+        heading (the paper's periodic gait). A goal-directed gait (:mod:`controller.planning.navigation`)
+        chooses instead: ``foothold_xy_m`` is where the foot lands (its height is where the palm rests on
+        the terrain there), ``forward`` the direction the base's x takes at the step's end (projected on
+        the contacts' regression plane)."""
         t0 = time.perf_counter()
         p, model = self.p, self.model
         i = model.limb_index(limb)
@@ -200,12 +207,16 @@ class _PlannerBase(ABC):
             raise PlanningError(f"start stance is inconsistent: feet_world_m is {gap * 1e3:.1f} mm from where "
                                 f"the joints put the feet")
         R0 = quat_to_rot(start.base_quat_xyzw)
-        h = math.radians(p.heading_deg)
-        foothold = feet[i] + p.stride_m * np.array([math.cos(h), math.sin(h), 0.0])
+        if foothold_xy_m is None:
+            h = math.radians(p.heading_deg)
+            foothold = feet[i] + p.stride_m * np.array([math.cos(h), math.sin(h), 0.0])
+        else:
+            foothold = np.array([float(foothold_xy_m[0]), float(foothold_xy_m[1]), 0.0])
+        fwd = R0[:, 0] if forward is None else np.asarray(forward, float)
         foothold[2] = resting_height_m(self.terrain, foothold[0], foothold[1], model.palm_radius_m)
         new_feet = feet.copy()
         new_feet[i] = foothold
-        target, plane = stance_pose(new_feet, p.nominal_height_m, R0[:, 0])
+        target, plane = stance_pose(new_feet, p.nominal_height_m, fwd)
         # the palm is a sphere on the tibia: where the tibia will lean at the step's end, its centre is
         # beside the foot point (2-3 mm on rough ground, which a 50 deg slope turns into 3 mm of height);
         # rest that sphere on the terrain, then fit the stance again
@@ -215,7 +226,7 @@ class _PlannerBase(ABC):
             foothold[2] = resting_height_m(self.terrain, foothold[0] + palm_end[0], foothold[1] + palm_end[1], r) \
                 + r - palm_end[2]
             new_feet[i] = foothold
-            target, plane = stance_pose(new_feet, p.nominal_height_m, R0[:, 0])
+            target, plane = stance_pose(new_feet, p.nominal_height_m, fwd)
         j0 = start.joints_rad[3 * i:3 * i + 3]
         palm_start = R0 @ (model.palm_centres_base(limb, j0) - model.limb_fk(limb, j0))
         palm = np.array([palm_start, palm_end if palm_end is not None else palm_start])

@@ -17,6 +17,7 @@ from controller.kernel_arrays import kernel_array
 from controller.planning.trajectory_kernel import interpolate_into
 
 if TYPE_CHECKING:
+    from controller.planning.navigation import FootholdChoice
     from controller.planning.pull_prediction import PullPrediction
 
 
@@ -106,6 +107,9 @@ class StepPlan:
     # by the planning worker; None: not predicted
     swing_pulls: "PullPrediction | None" = None
     base_move_pulls: "PullPrediction | None" = None
+    # the goal-directed gait's record of how the limb and foothold were chosen (planning.navigation); None:
+    # the periodic gait's fixed stride
+    choice: "FootholdChoice | None" = None
 
 
 class StepPlanner(Protocol):

@@ -32,7 +32,8 @@ from controller.runtime.grip_wiring import GripWiring
 from controller.runtime.monitor import MonitorLimits, Reaction, ReactionMonitor
 from controller.runtime.cycle_kernels import sample_trajectory
 from controller.runtime.profile import StageProfile
-from controller.runtime.planner_worker import PlanStep, PlannerWorker, ProcessPlannerWorker, RefitBaseMove
+from controller.runtime.planner_worker import (PlanGoalStep, PlanStep, PlannerWorker, ProcessPlannerWorker,
+                                               RefitBaseMove)
 from controller.runtime.safety import CommandGuard, ReadWatchdog, SafetyLimits, StopRequests
 from controller.runtime.smoothing import JointSmoother, SmoothingError, SmoothingLimits
 
@@ -62,6 +63,7 @@ class ControllerParams:
     grip: GripParams = GripParams()
     clock_ramp_s: float = 0.0  # the trajectory clock's rate goes from 1 to 0 in this long at most (0: at once)
     monitor_stop_hold_s: float = 3.0  # the IMU monitor's stop pauses the motion; one this long holds
+    navigate: bool = False  # a goal-directed walk: each step's plan chooses its limb; steps_total is a limit
 
 
 def _first_fatal(faults: tuple) -> str:
@@ -102,6 +104,7 @@ class Controller:
         self.plan: StepPlan | None = None  # the step being executed
         self.next_plan: StepPlan | None = None
         self.plan_errors: list[str] = []
+        self.executed: list[tuple] = []  # every step whose swing started: (limb, foothold, the plan's choice)
         self.tau_s = 0.0  # time along the current trajectory (slows with the monitor)
         self.wait_s = 0.0  # this cycle's time spent waiting for a plan (deterministic runs only)
         self.time_scale = 1.0  # the trajectory clock's rate (1 running, slow_factor slowed, 0 paused)
@@ -368,7 +371,7 @@ class Controller:
         self._target[:] = np.clip(init_target, self.p.lower_rad, self.p.upper_rad)
         if self.p.steps_total > 0 and not self._first_requested:
             self._first_requested = True
-            self.worker.request(0, self.initial, self.machine.limb)
+            self._request(0, self.initial)
 
     def prepare(self, timeout_s: float = 120.0) -> bool:
         """Before the loop is paced: ask for the first step's plan and wait for it (bounded), so the
@@ -379,13 +382,32 @@ class Controller:
             return True
         if not self._first_requested:
             self._first_requested = True
-            self.worker.request(0, self.initial, self.machine.limb)
+            self._request(0, self.initial)
         stop = self.stop
 
         def stopping() -> bool:  # asked to stop meanwhile: the loop's first cycle acts on it
             return stop.controlled.is_set() or stop.emergency.is_set()
 
         return self.worker.wait(0, timeout_s, stopping) or stopping()
+
+    def _request(self, step: int, start: StanceState) -> None:
+        """Ask the worker for ``step``'s plan from ``start``: the gait order's limb, or (a goal-directed
+        walk) the limb and foothold its navigator chooses."""
+        if self.p.navigate:
+            self.worker.submit(step, PlanGoalStep(start, step))
+        else:
+            self.worker.request(step, start, self.p.order[step % len(self.p.order)])
+
+    def _accept(self, step: int, outcome) -> None:
+        """A plan outcome for ``step``: the next plan, the walk's end (a goal reached), or an error."""
+        if outcome.finished:
+            self.machine.finish(self.t_s, outcome.finished)
+        elif outcome.plan is None:
+            self.plan_errors.append(outcome.error)
+        else:
+            self.next_plan = outcome.plan
+            if self.p.navigate:
+                self.machine.choose(step, outcome.plan.limb)
 
     def _init_reached(self, state: RobotState) -> bool:
         return bool(np.max(np.abs(self.smoother.position_rad - self._target)) < self.p.init_tolerance_rad
@@ -398,17 +420,14 @@ class Controller:
         if self.next_plan is not None or self.machine.phase in TERMINAL:
             return
         step = self.machine.step if self.machine.phase in (Phase.INIT, Phase.WAIT) else self.machine.step + 1
-        if step >= self.p.steps_total:
+        if step >= self.machine.steps_total:
             return
         if self.machine.phase not in (Phase.INIT, Phase.WAIT, Phase.BASE_MOVE):
             return  # the next plan is only needed at the end of the base move; don't block earlier
         outcome = self._collect(step)
         if outcome is None:
             return
-        if outcome.plan is None:
-            self.plan_errors.append(outcome.error)
-        else:
-            self.next_plan = outcome.plan
+        self._accept(step, outcome)
 
     def _collect(self, key):
         """The worker's outcome for ``key`` if it is there (then discarded from the worker), else None; the
@@ -431,18 +450,19 @@ class Controller:
             return
         self._replans += 1
         self._replan_key = ("replan", self.machine.step, self._replans)
-        self.worker.submit(self._replan_key, PlanStep(stance, self.machine.limb))
+        job = PlanGoalStep(stance, self.machine.step) if self.p.navigate else PlanStep(stance, self.machine.limb)
+        self.worker.submit(self._replan_key, job)
 
     def _fetch_replan(self) -> None:
         outcome = self._collect(self._replan_key)
         if outcome is None:
             return
         self._replan_key = None
-        if outcome.plan is None:
+        if outcome.plan is None and not outcome.finished:
             self.plan_errors.append(outcome.error)
             self._hold(self.t_s, f"the step planned again from the measured feet: {outcome.error}")
         else:
-            self.next_plan = outcome.plan
+            self._accept(self.machine.step, outcome)
 
     def _trajectory(self, phase: Phase) -> Trajectory | None:
         if self.plan is None:
@@ -461,6 +481,7 @@ class Controller:
             holds.confirmed = False
         if new is Phase.RELEASE and self.next_plan is not None:
             self.plan, self.next_plan = self.next_plan, None
+            self.executed.append((self.plan.limb, self.plan.foothold_world_m, self.plan.choice))
             holds.anchor(self.plan.start.feet_world_m, self.plan.swing.base_quat_xyzw[0])
         if new in (Phase.RELEASE, Phase.BASE_MOVE, Phase.WAIT):
             holds.freeze = False
@@ -484,9 +505,9 @@ class Controller:
             self._base_move_after_recovery = False
             # the next step starts where this one really ends: plan it now, from the fitted base move
             nxt = self.machine.step + 1
-            if nxt < self.p.steps_total and nxt != self._requested_step:
+            if nxt < self.machine.steps_total and nxt != self._requested_step:
                 self._requested_step = nxt
-                self.worker.request(nxt, self.plan.end, self.p.order[nxt % len(self.p.order)])
+                self._request(nxt, self.plan.end)
         if new is Phase.SWING and self.plan is not None:
             # start the swing from where the limb really is, not with a jump to the plan's first sample
             self._swing_offset[:] = 0.0

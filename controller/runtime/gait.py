@@ -127,18 +127,35 @@ class GaitStateMachine:
         self._resume: Phase = Phase.WAIT  # where the gait goes back to after a recovery
         self.gripper_commands: list[GripperCommand] = [GripperCommand.CLOSE] * len(limbs)
         self._order_index = [list(limbs).index(limb) for limb in order]  # the step's limb, as an index
+        self._chosen: dict[int, int] = {}  # step -> limb index its plan chose (goal-directed gait)
+        self.done_reason = ""  # DONE's reason when the walk ends before steps_total (a goal reached)
         # each phase's tick, looked up once here rather than by name every cycle
         self._ticks = {ph: getattr(self, f"_tick_{ph.value}") for ph in Phase
                        if hasattr(self, f"_tick_{ph.value}")}
 
     @property
     def limb(self) -> str:
-        """The limb of the current (or next) step."""
-        return self.order[self.step % len(self.order)]
+        """The limb of the current (or next) step: the gait order's, or the one its plan chose."""
+        return self.limbs[self.limb_index]
 
     @property
     def limb_index(self) -> int:
-        return self._order_index[self.step % len(self._order_index)]
+        chosen = self._chosen.get(self.step)
+        return self._order_index[self.step % len(self._order_index)] if chosen is None else chosen
+
+    def choose(self, step: int, limb: str) -> None:
+        """A goal-directed gait's plan chose ``limb`` for ``step`` (before the step releases)."""
+        self._chosen[step] = self.limbs.index(limb)
+
+    def finish(self, t_s: float, reason: str) -> None:
+        """No step after the current one (a goal reached): DONE at once when between steps, else when the
+        step under way ends its base move; ``reason`` is DONE's."""
+        self.done_reason = reason
+        if self.phase in (Phase.INIT, Phase.WAIT):
+            self.steps_total = self.step
+            self.go(t_s, Phase.DONE, reason)
+        else:
+            self.steps_total = self.step + 1
 
     def go(self, t_s: float, target: Phase, cause: str) -> None:
         """Change phase (logged); no-op if already there."""
@@ -311,7 +328,7 @@ class GaitStateMachine:
             if self._stopping and self.step < self.steps_total:
                 self._hold(g.t_s, f"{self._stopping}; base move finished")
             elif self.step >= self.steps_total:
-                self.go(g.t_s, Phase.DONE, f"{self.steps_total} steps completed")
+                self.go(g.t_s, Phase.DONE, self.done_reason or f"{self.steps_total} steps completed")
             else:
                 self._next_step(g, "base move finished")
 
@@ -397,7 +414,7 @@ class GaitStateMachine:
     # ------------------------------------------------------------------ helpers
     def _next_step(self, g: GaitInputs, cause: str) -> None:
         if self.step >= self.steps_total:
-            self.go(g.t_s, Phase.DONE, f"{cause}; {self.steps_total} steps completed")
+            self.go(g.t_s, Phase.DONE, f"{cause}; " + (self.done_reason or f"{self.steps_total} steps completed"))
         elif g.plan_ready:
             self._release(g.t_s, cause)
         else:

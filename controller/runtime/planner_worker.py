@@ -48,6 +48,7 @@ class PlanOutcome:
     plan: StepPlan | None
     error: str = ""
     wall_s: float = 0.0
+    finished: str = ""  # no plan because the walk is over: why (a goal-directed walk's goal reached)
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,21 @@ class PlanStep:
 
     def __call__(self, planner: StepPlanner) -> StepPlan:
         return _predicted(planner, planner.plan(self.start, self.limb), swing=True)
+
+
+@dataclass(frozen=True)
+class PlanGoalStep:
+    """Job: choose and plan ``step`` of a goal-directed walk from ``start`` (the planner's navigator
+    chooses the limb and the foothold: :mod:`controller.planning.navigation`)."""
+
+    start: StanceState
+    step: int
+
+    def __call__(self, planner: StepPlanner) -> StepPlan:
+        navigator = getattr(planner, "navigator", None)
+        if navigator is None:
+            raise AstroclimbError("a goal-directed step was asked of a planner with no goal")
+        return _predicted(planner, navigator.plan_step(planner.plan, self.start, self.step), swing=True)
 
 
 @dataclass(frozen=True)
@@ -112,6 +128,8 @@ def plan_defect(plan: StepPlan) -> str:
 
 
 def _run_job(planner: StepPlanner, key: Hashable, job: Job) -> PlanOutcome:
+    from controller.planning.navigation import GoalReached
+
     t0 = time.perf_counter()
     try:
         plan = job(planner)
@@ -119,6 +137,8 @@ def _run_job(planner: StepPlanner, key: Hashable, job: Job) -> PlanOutcome:
         if defect:
             return PlanOutcome(key, None, f"plan refused: {defect}", time.perf_counter() - t0)
         return PlanOutcome(key, plan, wall_s=time.perf_counter() - t0)
+    except GoalReached as exc:
+        return PlanOutcome(key, None, wall_s=time.perf_counter() - t0, finished=str(exc))
     except AstroclimbError as exc:
         return PlanOutcome(key, None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - a planner bug must hold the robot, not kill the worker
