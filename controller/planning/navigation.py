@@ -343,3 +343,24 @@ class GoalRoute:
     plans: list[StepPlan] = field(default_factory=list)
     reached: bool = False
     reason: str = ""
+
+
+def plan_route(navigator: Navigator, plan_with: Callable[..., StepPlan], start: StanceState,
+               max_steps: int) -> GoalRoute:
+    """Every step to the goal planned ahead, each from the last one's planned end (no walking): the route
+    the walk would take if every step went as planned."""
+    plans: list[StepPlan] = []
+    stance = start
+    for step in range(max_steps):
+        try:
+            plan = navigator.plan_step(plan_with, stance, step)
+        except GoalReached as exc:
+            return GoalRoute(plans, True, str(exc))
+        except PlanningError as exc:
+            return GoalRoute(plans, False, f"{type(exc).__name__}: {exc}")
+        plans.append(plan)
+        stance = plan.end
+    st = navigator.status(stance.base_pos_m, stance.base_quat_xyzw)
+    if st.reached:
+        return GoalRoute(plans, True, f"goal reached: base {st.error_m * 1e3:.1f} mm from it")
+    return GoalRoute(plans, False, f"step limit: {max_steps} steps, base {st.error_m * 1e3:.0f} mm from the goal")

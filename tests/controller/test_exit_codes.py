@@ -96,3 +96,8 @@ def test_a_max_time_that_is_not_seconds_above_0_is_one_error_line_before_any_wal
     assert main([*command, "--max-time", value]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"astroclimb: error: --max-time: expected a number of seconds > 0, got {float(value)}"], err
+
+
+def test_a_walk_sent_to_a_goal_exits_0_only_when_it_reached_it():
+    assert walk_exit_code({**summary("done"), "goal": {"reached": True}}) == WALK_DONE
+    assert walk_exit_code({**summary("done"), "goal": {"reached": False}}) == WALK_STOPPED_SHORT
