@@ -25,7 +25,68 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plan the whole walk this many times with fresh planners; times are the medians over "
                         "every step of every repeat (default 3: this shared machine's speed drifts by 2x "
                         "over minutes)")
+    p.add_argument("--goal", default=None, metavar="X,Y[,YAW_DEG]",
+                   help="time the goal-directed gait instead: each step's choice of limb and foothold and its RAMP "
+                        "plan, from the nominal stance at (0, 0) to this goal (--steps is the step limit)")
     p.set_defaults(func=run)
+
+
+def run_goal(args: argparse.Namespace) -> int:
+    """``bench plan --goal``: the wall time of each step of a route to the goal (choosing the limb and the
+    foothold, planning it with RAMP, and planning again any choice that fails), over ``--repeat`` routes."""
+    import time
+
+    from controller.cli.walk import planner_factory
+    from controller.planning.navigation import Goal, GoalReached
+    from controller.planning.ramp import initial_stance
+
+    cfg = config_of(args)
+    goal = Goal.parse(args.goal)
+    seed = cfg.sim.terrain.seed if args.seed is None else args.seed
+    terrain, source = _terrain(cfg, seed)
+    spec = planner_factory("ramp", cfg, terrain, cfg.loop.rate_hz, goals=(goal,))
+    per_repeat: list[list[float]] = []
+    tries: list[int] = []
+    reached = []
+    probes: list[float] = []
+    for _ in range(args.repeat):
+        probes.append(machine_probe_s())
+        planner = spec()  # a fresh planner and navigator: the same route every repeat
+        start = initial_stance(planner.model, terrain, planner.p, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
+        times: list[float] = []
+        done = False
+        for step in range(args.steps):
+            t0 = time.perf_counter()
+            try:
+                plan = planner.navigator.plan_step(planner.plan, start, step)
+            except GoalReached:
+                done = True
+                break
+            times.append(time.perf_counter() - t0)
+            tries.append(plan.choice.tried)
+            start = plan.end
+        per_repeat.append(times)
+        reached.append(done)
+    flat = np.concatenate([np.asarray(t, float) for t in per_repeat]) if any(per_repeat) else np.zeros(1)
+    result = {"terrain": source, "seed": seed, "goal": goal.as_list(), "repeats": args.repeat,
+              "goal_steps": len(per_repeat[0]), "goal_reached": all(reached),
+              "goal_step_median_s": float(np.median(flat)), "goal_step_max_s": float(flat.max()),
+              "goal_step_median_per_repeat_s": [float(np.median(t)) if t else 0.0 for t in per_repeat],
+              "choices_planned_median": float(np.median(tries)) if tries else 0.0,
+              "choices_planned_max": int(max(tries)) if tries else 0,
+              "machine_probe_s": float(np.median(probes)), "machine_probe_per_repeat_s": probes}
+
+    def human(r: dict[str, Any]) -> str:
+        per = ", ".join(f"{t * 1e3:.1f}" for t in r["goal_step_median_per_repeat_s"])
+        return (f"terrain: {r['terrain']} seed {r['seed']}; goal {r['goal']}: "
+                f"{'reached' if r['goal_reached'] else 'NOT reached'} in {r['goal_steps']} steps\n"
+                f"a step's choice and RAMP plan: median {r['goal_step_median_s'] * 1e3:.1f} ms, max "
+                f"{r['goal_step_max_s'] * 1e3:.1f} ms over {r['repeats']} routes (per route: {per} ms); choices "
+                f"planned a step: median {r['choices_planned_median']:.0f}, max {r['choices_planned_max']}; "
+                f"machine probe {r['machine_probe_s'] * 1e3:.2f} ms")
+
+    emit(result, args.json, human)
+    return 0
 
 
 def _terrain(cfg: Any, seed: int):
@@ -55,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--steps: expected a whole number in [1, 1000], got {args.steps}")
     if not 1 <= args.repeat <= 100:
         raise ConfigError(f"--repeat: expected a whole number in [1, 100], got {args.repeat}")
+    if args.goal is not None:
+        return run_goal(args)
     cfg = config_of(args)
     seed = cfg.sim.terrain.seed if args.seed is None else args.seed
     terrain, source = _terrain(cfg, seed)

@@ -28,6 +28,9 @@ def add_goal_args(p: argparse.ArgumentParser) -> None:
                         "each step's limb and foothold; repeat for waypoints. Replaces --cycles with --max-steps")
     p.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS,
                    help=f"with --goal: give up after this many steps (default {DEFAULT_MAX_STEPS})")
+    p.add_argument("--plan-only", action="store_true",
+                   help="with --goal: plan the route (every step from the last one's planned end) and print it, "
+                        "without walking")
     p.add_argument("--start", default=None, metavar="X,Y[,YAW_DEG]",
                    help="where the robot starts (terrain frame, m, deg; default 0,0,0); where it cannot stand, "
                         "the nearest stance within 10 cm that can")
@@ -139,3 +142,36 @@ def goal_lines(r: dict[str, Any]) -> list[str]:
     if g["why_not"]:
         lines.append(f"    why not: {g['why_not']}")
     return lines
+
+
+def route_summary(req: GoalRequest, route: Any, tolerance_m: float, yaw_tolerance_deg: float, start: Any,
+                  plan_time_s: float) -> dict[str, Any]:
+    """``--plan-only``'s summary: the planned route (each step's limb, foothold and how it was chosen, the
+    base's planned path) and the ``goal`` block judged on the last planned stance."""
+    from controller.cli.walk import foothold_row
+
+    plans = route.plans
+    base = [start.base_pos_m[:2]] + [p.end.base_pos_m[:2] for p in plans]
+    path = float(np.sum(np.linalg.norm(np.diff(np.asarray(base, float), axis=0), axis=1))) if len(base) > 1 else 0.0
+    last = plans[-1].end if plans else start
+    goal = goal_summary(req, tolerance_m, yaw_tolerance_deg, truth_pos_m=None, truth_quat_xyzw=None, estimate=last,
+                        steps=len(plans), path_length_m=path, time_s=sum(p.swing.duration_s + p.base_move.duration_s
+                                                                          for p in plans),
+                        final_phase="done" if route.reached else "hold", reason=route.reason)
+    goal["judged_by"] = "plan"
+    if not route.reached and not goal["why_not"].startswith("step limit"):
+        goal["why_not"] = route.reason
+    return {"plan_only": True, "route_reason": route.reason, "plan_time_s": plan_time_s,
+            "base_path_xy_m": [[float(v) for v in b] for b in base],
+            "footholds": [foothold_row((p.limb, p.foothold_world_m, p.choice)) for p in plans], "goal": goal}
+
+
+def route_lines(r: dict[str, Any]) -> str:
+    """The human text of ``--plan-only``."""
+    lines = [f"route planned in {r['plan_time_s']:.2f} s: {r['route_reason']}"]
+    lines += [f"  step {k + 1:3d}  {f['limb']}  -> ({f['xyz_m'][0]:+.3f}, {f['xyz_m'][1]:+.3f}) m  gain "
+              f"{f.get('gain_m', 0.0) * 1e3:.0f} mm" + ("" if f.get("graspability") is None
+                                                       else f"  graspability {f['graspability']:.2f}")
+              for k, f in enumerate(r["footholds"])]
+    lines += goal_lines(r)
+    return "\n".join(lines)

@@ -19,6 +19,7 @@ moves joints with plain Write, Sync Write or Bulk Write.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import threading
@@ -170,7 +171,12 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     from drivers.hardware import HardwareBackend
     from hil.rig import Rig
 
+    from controller.cli.goal_args import check_goals_on_map, goal_request
+
     check_sim_args(args)
+    req = goal_request(args)
+    if getattr(args, "start", None) is not None:
+        spawn_xy_m = req.start_xy_m
     faults = faults_of(args)
     own_maker = None
     maker = make_telemetry
@@ -178,11 +184,13 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
         maker = own_maker = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
     rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                             terrain=terrain, spawn_xy_m=spawn_xy_m,
+                             terrain=terrain, spawn_xy_m=spawn_xy_m, spawn_yaw_rad=math.radians(req.start_yaw_deg),
                              truth_history=truth_history_rows(SUMMARY_TRUTH_HISTORY_S, rate)),
               rate_hz=rate, faults=faults)
     log = FaultLog(tuple(j.name for j in rig.hw.joints))
-    steps = 4 * args.cycles
+    steps = req.max_steps if req.goals else 4 * args.cycles
+    if req.goals:
+        check_goals_on_map(req, rig.sim.terrain, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
     switch = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)  # the emulator thread must not wait 5 ms for the GIL
     try:
@@ -201,7 +209,8 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
                 on_cycle(k, state, command)
 
         try:
-            result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, rig.sim.terrain, rate),
+            result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, rig.sim.terrain, rate,
+                                                                     goals=req.goals),
                               steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=cycle,
                               max_s=max_s or walk_time_limit_s(cfg, steps),
                               progress=not args.quiet, make_telemetry=maker,
@@ -225,6 +234,11 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     from controller.cli.grip_report import add_detection_latency
 
     add_detection_latency(summary)
+    from controller.cli.sim_cmd import start_summary, walk_goal_summary
+
+    summary["start"] = start_summary(spawn)
+    if req.goals:
+        summary["goal"] = walk_goal_summary(cfg, req, result, summary, rig.sim.truth)
     loop = result.loop
     buses = backend.bus_stats
     summary["hil"] = {

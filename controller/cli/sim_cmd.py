@@ -123,6 +123,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
         initial = stance_from_joints(model, spawn.joint_pos_rad, spawn.base_pos_m, spawn.base_quat_xyzw)
         if req.goals:
             check_goals_on_map(req, setup.terrain, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
+        if getattr(args, "plan_only", False):
+            return plan_only(cfg, args, req, setup, initial, rate)
         if on_setup is not None:
             on_setup(setup)
         backend.open(1.0 / rate)
@@ -152,6 +154,28 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
         summary["goal"] = walk_goal_summary(cfg, req, result, summary, setup.truth)
     summary["sim_process"] = not setup.in_process
     summary["warnings"] = summary["warnings"] + list(getattr(backend, "warnings", []))
+    return summary
+
+
+def plan_only(cfg: Any, args: argparse.Namespace, req: Any, setup: Any, initial: Any, rate: float) -> dict[str, Any]:
+    """``--plan-only``: the route to the goals from the spawn, planned by the walk's own planner and
+    navigator, nothing walked."""
+    import time
+
+    from controller.cli.goal_args import route_summary
+    from controller.cli.walk import planner_factory
+    from controller.errors import ConfigError
+    from controller.planning.navigation import plan_route
+
+    if not req.goals:
+        raise ConfigError("--plan-only plans the route to a --goal: give one")
+    spec = planner_factory(args.planner, cfg, setup.terrain, rate, goals=req.goals)
+    planner = spec()
+    t0 = time.perf_counter()
+    route = plan_route(planner.navigator, planner.plan, initial, req.max_steps)
+    summary = route_summary(req, route, cfg.gait.goal_tolerance_m, cfg.gait.goal_yaw_tolerance_deg, initial,
+                            time.perf_counter() - t0)
+    summary.update(planner=args.planner, start=start_summary(setup.spawn), final_phase="planned", hold_reason="")
     return summary
 
 
@@ -264,6 +288,11 @@ def run(args: argparse.Namespace) -> int:
     maker = telemetry_maker(args, cfg)
     try:
         summary = simulate(cfg, args, make_telemetry=maker)
+        if summary.get("plan_only"):
+            from controller.cli.goal_args import route_lines
+
+            emit(summary, args.json, route_lines)
+            return 0 if summary["goal"]["reached"] else 3
         emit(summary, args.json, human_summary)
         linger_after_walk(maker)  # serve/web: the recording stays up, after the summary, until Ctrl-C
     finally:
