@@ -61,6 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--rate", type=float, default=None,
                    help="the world's steps per second of wall time, Hz (default: the config's loop rate)")
     e.add_argument("--duration", type=float, default=None, help="serve this long (s) and exit (default: until stopped)")
+    e.add_argument("--start", default=None, metavar="X,Y[,YAW_DEG]",
+                   help="where the robot stands (terrain frame; give `run` the same --start and --terrain)")
     add_fault_args(e)
     e.set_defaults(func=run_emulate)
 
@@ -319,7 +321,15 @@ def run_emulate(args: argparse.Namespace, ready: threading.Event | None = None,
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise ConfigError(f"--duration: expected a number of seconds > 0 (or no --duration: until stopped), "
                           f"got {duration}")
-    rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=sigma, hurst=hurst),
+    start = getattr(args, "start", None)
+    spawn_xy, spawn_yaw = (0.0, 0.0), 0.0
+    if start is not None:
+        from controller.planning.navigation import Goal
+
+        s = Goal.parse(start, "--start")
+        spawn_xy, spawn_yaw = (s.x_m, s.y_m), math.radians(s.yaw_deg or 0.0)
+    rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=sigma, hurst=hurst, spawn_xy_m=spawn_xy,
+                             spawn_yaw_rad=spawn_yaw),
               rate_hz=rate, faults=faults_of(args),
               wall_clock=True)
     stop = stop or threading.Event()

@@ -51,19 +51,31 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "legs=socketcan:can1); e.g. the ports `astroclimb hil emulate` prints; repeatable")
     p.add_argument("--no-rt", action="store_true", help="do not ask the OS for real-time scheduling")
     add_max_time_arg(p)
+    from controller.cli.goal_args import add_goal_args
     from controller.cli.telemetry_args import add_rerun_args
 
+    add_goal_args(p)
     add_rerun_args(p)
     p.set_defaults(func=run)
 
 
-def start_frame_stance(model: Any, joints_rad: np.ndarray):
-    """The start-up stance in its own frame: base level above the origin, feet's mean height at z = 0."""
+def start_frame_stance(model: Any, joints_rad: np.ndarray, start_xy_m: tuple[float, float] = (0.0, 0.0),
+                       start_yaw_deg: float = 0.0, terrain: Any = None):
+    """The start-up stance: by default in its own frame (base level above the origin, feet's mean height at
+    z = 0). With ``--start`` (and a terrain map) in the map's frame: the base level above ``start_xy_m``,
+    turned ``start_yaw_deg``, the feet's mean height that of the map under them (as `hil emulate --start`
+    spawns the robot: the same file and start put both in the same place)."""
+    import math
+
     from controller.planning.ramp import stance_from_joints
 
     feet = model.feet_in_base(joints_rad)
-    base = np.array([0.0, 0.0, -float(feet[:, 2].mean())])
-    return stance_from_joints(model, joints_rad, base, np.array([0.0, 0.0, 0.0, 1.0]))
+    yaw = math.radians(start_yaw_deg)
+    c, s = math.cos(yaw), math.sin(yaw)
+    feet_xy = np.asarray(start_xy_m, float) + feet[:, :2] @ np.array([[c, -s], [s, c]]).T
+    ground = 0.0 if terrain is None else float(np.mean(terrain.height(feet_xy[:, 0], feet_xy[:, 1])))
+    base = np.array([start_xy_m[0], start_xy_m[1], ground - float(feet[:, 2].mean())])
+    return stance_from_joints(model, joints_rad, base, np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]))
 
 
 def with_ports(setup: Any, given: list[str]) -> Any:
@@ -115,7 +127,12 @@ def run(args: argparse.Namespace) -> int:
                                       max_time=args.max_time))
     if args.steps is not None and args.steps < 1:
         raise ConfigError(f"--steps: expected a whole number >= 1, got {args.steps}")
-    steps = args.steps if args.steps is not None else 4 * args.cycles
+    from controller.cli.goal_args import check_goals_on_map, goal_request
+
+    req = goal_request(args)
+    if getattr(args, "plan_only", False):
+        raise ConfigError("--plan-only plans in the simulated world: use `astroclimb sim --plan-only`")
+    steps = req.max_steps if req.goals else (args.steps if args.steps is not None else 4 * args.cycles)
     setup = parse_hardware(cfg.hardware, cfg.source)  # one clear error line for a bad [hardware]
     setup = with_ports(setup, args.port)
     if args.torque_off_on_exit:
@@ -132,15 +149,18 @@ def run(args: argparse.Namespace) -> int:
         if not state.valid:
             raise ConfigError(f"{cfg.source}: hardware: the first reading failed: "
                               + "; ".join(f"{f.device}: {f.message}" for f in state.faults))
-        initial = start_frame_stance(model, np.asarray(state.joint_pos_rad))
+        initial = start_frame_stance(model, np.asarray(state.joint_pos_rad), req.start_xy_m, req.start_yaw_deg,
+                                     terrain)
         if terrain is None:
             ground = float(initial.feet_world_m[:, 2].mean())
             terrain = HeightMap.flat(4.0, 0.01, height_m=ground)
+        if req.goals:
+            check_goals_on_map(req, terrain, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
         keys = watch_terminal(stop)  # the operator's resume key, when standard input is a terminal
         if keys is not None and not args.json:
             print(f"astroclimb: {RESUME_KEY} + Enter (or kill -USR2 {os.getpid()}) asks a HOLD to resume the walk",
                   file=sys.stderr, flush=True)
-        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate),
+        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate, goals=req.goals),
                           steps=steps, rate_hz=rate, paced=True, realtime_os=not args.no_rt,
                           progress=not args.json, on_loop_end=backend.close, stop=stop,
                           stop_after_s=args.max_time,
@@ -154,6 +174,15 @@ def run(args: argparse.Namespace) -> int:
             keys.close()
         backend.close()  # leaves the actuators in the exit state (on_exit), on every path out
     summary = walk_summary(result, args.planner)
+    if req.goals:  # a robot has no world's truth: its own estimate (legged odometry on the held feet) judges
+        from controller.cli.goal_args import goal_summary
+
+        c = result.controller
+        summary["goal"] = goal_summary(
+            req, cfg.gait.goal_tolerance_m, cfg.gait.goal_yaw_tolerance_deg, truth_pos_m=None, truth_quat_xyzw=None,
+            estimate=c.plan.end if c.plan is not None else c.initial, steps=summary["steps_completed"],
+            path_length_m=None, time_s=summary["walking_time_s"], final_phase=summary["final_phase"],
+            reason=summary["hold_reason"] or (c.machine.transitions[-1].cause if c.machine.transitions else ""))
     summary["exit_state"] = dict(backend.exit_state)
     health = backend.health()
     summary["devices"] = {name: dataclasses.asdict(h) for name, h in health.items()}
@@ -171,6 +200,9 @@ def run(args: argparse.Namespace) -> int:
         lp = r["loop"]
         lines.append(f"  loop {lp['rate_hz']:.0f} Hz, {lp['cycles']} cycles, {lp['overruns']} overruns, "
                      f"compute p99 {lp['compute_p99_s'] * 1e6:.0f} us, lateness p99 {lp['lateness_p99_s'] * 1e6:.0f} us")
+        from controller.cli.goal_args import goal_lines
+
+        lines += goal_lines(r)
         lines += grip_lines(r)
         for what, state in r["exit_state"].items():
             lines.append(f"  exit: {what}: {state}")
