@@ -114,6 +114,10 @@ class GaitConfig:
     # the goal-directed gait (--goal; controller.planning.navigation): a goal is reached when the base is
     # within goal_tolerance_m of it (and its yaw within goal_yaw_tolerance_deg, when the goal has one); a
     # foot moves at most stride_m a step; the feet aim at the stance turn_lead_deg toward the way to go
+    # footholds a goal-directed walk chooses among: "auto" the graspable cells when [sim] grasp is
+    # "graspable", any point otherwise; "graspable" or "anywhere" whatever the world
+    footholds: str = text("auto", ("auto", "anywhere", "graspable"))
+    max_stride_m: float = num(0.0, "m (a goal-directed step's longest; 0: stride_m)", ge=0.0, le=0.3)
     goal_tolerance_m: float = num(0.01, "m", gt=0.0, le=1.0)
     goal_yaw_tolerance_deg: float = num(3.0, "deg", gt=0.0, le=180.0)
     turn_lead_deg: float = num(15.0, "deg", gt=0.0, le=45.0)
@@ -310,6 +314,49 @@ class TerrainConfig:
     sigma_m: float = num(0.03, "m", ge=0.0, le=0.5)
     hurst: float = num(0.8, "Hurst exponent", gt=0.0, lt=1.0)
     seed: int = num(1, "seed", ge=0, integer=True)
+    # rocks on it (sim/rocks.py): spherical caps, their centres rock_spacing_m apart at least; 0: none
+    rocks_per_m2: float = num(0.0, "1/m^2", ge=0.0, le=2000.0)
+    rock_radius_m: float = num(0.022, "m (of the cap's sphere)", gt=0.0, le=0.5)
+    rock_height_m: float = num(0.02, "m", gt=0.0, le=0.5)
+    rock_spread: float = num(0.2, "fraction (each rock's radius drawn within +-)", ge=0.0, lt=1.0)
+    rock_spacing_m: float = num(0.07, "m", ge=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    """Where a spine gripper can hold (controller.ground.graspability): the gripper's dimensions (HubRobo's
+    by default, the lab's detector's figures), the score's grid and threshold, and how a foothold's score
+    sets what it holds in the graspable world (``[sim] grasp = "graspable"``)."""
+
+    palm_diameter_m: float = num(0.032, "m", gt=0.0, le=0.5)
+    finger_joint_circle_m: float = num(0.028, "m", gt=0.0, le=0.5)
+    finger_m: float = num(0.015, "m", gt=0.0, le=0.5)
+    spine_m: float = num(0.015, "m", gt=0.0, le=0.5)
+    spine_depth_m: float = num(0.005, "m", gt=0.0, le=0.1)
+    opening_deg: float = num(75.0, "deg", gt=0.0, lt=90.0)
+    closing_deg: float = num(30.0, "deg", gt=0.0, lt=90.0)
+    opening_spine_radius_m: float = num(0.037, "m", gt=0.0, le=0.5)
+    closing_height_m: float = num(0.016, "m", gt=0.0, le=0.5)
+    top_solid_margin_m: float = num(0.004, "m", ge=0.0, le=0.1)
+    bottom_void_margin_m: float = num(0.002, "m", ge=0.0, le=0.1)
+    palm_clearance_m: float = num(0.006, "m", ge=0.0, le=0.1)
+    resolution_m: float = num(0.002, "m (the score's grid)", gt=0.0005, le=0.02)
+    threshold: float = num(0.9, "score (a graspable cell scores at least this)", gt=0.0, le=1.0)
+    # the graspable world's holding model: a cell at the threshold or above holds [sim] holding_force_n, one
+    # at floor_score or below holds nothing, linear between
+    floor_score: float = num(0.5, "score", ge=0.0, lt=1.0)
+    cache: bool = flag(True)  # keep scored maps (by the terrain's hash) in $ASTROCLIMB_CACHE or ~/.cache/astroclimb
+
+    def gripper(self):
+        """The :class:`controller.ground.gripper.GripperGeometry` of these dimensions."""
+        from controller.ground.gripper import GripperGeometry
+
+        names = [f.name for f in dataclasses.fields(GripperGeometry)]
+        return GripperGeometry(**{n: getattr(self, n) for n in names})
+
+    def holding_fraction(self, score: float) -> float:
+        """The share of the full holding force a foothold of this score holds."""
+        return float(min(1.0, max(0.0, (score - self.floor_score) / max(self.threshold - self.floor_score, 1e-9))))
 
 
 @dataclass(frozen=True)
@@ -334,6 +381,9 @@ class SimConfig:
     # false: the world's exact torques. hil's emulators always encode through the sensor model
     sensor_model: bool = flag(False)
     sensor_seed: int = num(0, "seed", ge=0, integer=True)
+    # "anywhere": a closing gripper holds wherever it touches (the paper's assumption); "graspable": it holds
+    # what its foothold's graspability gives ([grasp] floor_score .. threshold -> 0 .. holding_force_n)
+    grasp: str = text("anywhere", ("anywhere", "graspable"))
     terrain: TerrainConfig = section(TerrainConfig)
 
 
@@ -351,6 +401,7 @@ class Config:
     safety: SafetyConfig = section(SafetyConfig)
     grip: GripConfig = section(GripConfig)
     sim: SimConfig = section(SimConfig)
+    grasp: GraspConfig = section(GraspConfig)
     hardware: Mapping[str, Any] | None = field(default=None, metadata={"kind": "table"})
     """The robot's wiring (ports, IDs, offsets). Opaque here: the drivers own and validate it when the
     hardware backend is built, so the controller stays ignorant of buses and devices."""

@@ -58,6 +58,9 @@ class GripperHolds:
         self._zero_hold = [(0.0, 0.0, 0.0)] * N_LIMBS
         self._hold_l = self._zero_hold
         self._peak2_l = [0.0] * N_LIMBS
+        full = self.params.holding_force_n
+        self._hold2_l = [full * full] * N_LIMBS  # each hold's limit, squared: the graspable world's per foothold
+        self.hold_limits_n = [full] * N_LIMBS
         self._test_force = np.zeros((N_LIMBS, 3))
         self._grippers = [_Gripper(GripperState.OPEN) for _ in LIMBS]
         self._ground_off = [False] * N_LIMBS  # feet whose ground collision is off (held, or not yet clear)
@@ -93,7 +96,9 @@ class GripperHolds:
         self._test_force[limb] = f
         self._sync_grippers()
 
-    def _attach(self, i: int, foot_m: np.ndarray) -> bool:
+    def _attach(self, i: int, foot_m: np.ndarray, placed: bool = False) -> bool:
+        """Close gripper ``i`` on the ground at ``foot_m`` if the foot is there. ``placed``: the spawn's grasp,
+        which holds the full force wherever it is (the robot is set down holding; its steps choose after)."""
         g = self._grippers[i]
         if self._body_gap(self._foot_ids[i], probe_m=self.params.grasp_distance_m + 1e-3) > self.params.grasp_distance_m:
             g.state = GripperState.EMPTY
@@ -102,6 +107,11 @@ class GripperHolds:
         g.state = GripperState.HOLDING
         g.lost = False
         g.anchor_m = np.array(foot_m, dtype=float)
+        limit = self.params.holding_force_n
+        if self.hold_field is not None and not placed:  # the graspable world: what this foothold holds
+            limit = self.hold_field.holding_force_n(float(foot_m[0]), float(foot_m[1]), limit)
+        self.hold_limits_n[i] = limit
+        self._hold2_l[i] = limit * limit
         g.normal = np.asarray(self.terrain.normal(foot_m[0], foot_m[1]), dtype=float).reshape(3)
         self._sync_grippers()
         return True
@@ -152,7 +162,7 @@ class GripperHolds:
         f = np.array(force, dtype=float)
         self.detachments.append(DetachmentEvent(
             t_s=self.t_s, limb=LIMBS[i], force_n=f, magnitude_n=float(np.linalg.norm(f)),
-            normal_n=float(f @ g.normal), cause=cause, silent=silent))
+            normal_n=float(f @ g.normal), cause=cause, silent=silent, limit_n=float(self.hold_limits_n[i])))
         if silent:
             g.lost = True  # still HOLDING to whoever asks the gripper
         else:

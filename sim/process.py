@@ -52,6 +52,7 @@ from controller.backend import (N_JOINTS, BackendError, Command, GripperCommand,
 from controller.terrain import HeightMap
 from sim.backend import ImuParams, SimBackend, validate_command
 from sim.faults import FaultSpec, world_faults
+from sim.hold_field import HoldField
 from sim.sensor_model import JointSensorParams
 from sim.truth import _COLUMNS, _WIDTH, GroundTruth, TruthSample, TruthSummary, sample_from_row
 from sim.world import DetachmentEvent, Spawn, World, WorldParams
@@ -75,6 +76,7 @@ class SimSpec:
     record_truth: bool = True  # False: the truth keeps its first sample (benchmarks of the backend alone)
     faults: tuple[FaultSpec, ...] = ()  # world faults (detach, detach-silent) the backend injects
     sensors: JointSensorParams | None = None  # the joints' effort sensors (None: the world's torques)
+    hold_field: HoldField | None = None  # the graspable world's holding model (None: hold anywhere)
 
     def __post_init__(self) -> None:
         # checked here, in the caller: a bus fault is refused before a child process starts
@@ -85,7 +87,7 @@ class SimSpec:
         sim are both built here. ``truth_on_period=False`` leaves recording to the caller."""
         world = World(self.terrain, self.world, spawn_xy_m=self.spawn_xy_m, spawn_yaw_rad=self.spawn_yaw_rad,
                       foot_x_m=self.foot_x_m, foot_y_m=self.foot_y_m, height_m=self.height_m,
-                      grasped=self.grasped)
+                      grasped=self.grasped, hold_field=self.hold_field)
         try:
             truth = GroundTruth(world, every=self.truth_every, history=self.truth_history)
             hook = truth.record if (self.record_truth and truth_on_period) else None

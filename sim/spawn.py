@@ -88,7 +88,7 @@ class StanceSpawn:
         feet = self.feet_world_m()
         if grasped:
             for i, g in enumerate(self._grippers):
-                if not self._attach(i, feet[i]):
+                if not self._attach(i, feet[i], placed=True):
                     raise SimError(f"sim: the {LIMBS[i]} foot does not reach the ground at spawn")
         return Spawn(base_pos_m=base_pos, base_quat_xyzw=quat, joint_pos_rad=joints,
                      feet_world_m=feet, grasped=grasped)

@@ -32,6 +32,7 @@ from controller.robot.model import RobotModel
 from controller.terrain import HeightMap
 from sim.holds import ADRIFT_BELOW, GripperHolds
 from sim.spawn import BASE_CLEARANCE_M, StanceSpawn
+from sim.hold_field import HoldField
 from sim.world_params import DETACH_CAUSES, DetachmentEvent, SimError, Spawn, WorldParams
 from sim.world_reads import WorldReads
 
@@ -45,9 +46,12 @@ class World(WorldReads, GripperHolds, StanceSpawn):
     def __init__(self, terrain: HeightMap, params: WorldParams = WorldParams(), *,
                  spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
                  foot_x_m: float = 0.14, foot_y_m: float = 0.14, height_m: float = 0.11,
-                 grasped: bool = True) -> None:
+                 grasped: bool = True, hold_field: "HoldField | None" = None) -> None:
+        """``hold_field``: the graspable world's holding model (:mod:`sim.hold_field`); None: every hold
+        holds ``params.holding_force_n`` (the paper's world)."""
         self.params = params
         self.terrain = terrain
+        self.hold_field = hold_field
         self.dt_s = float(params.physics_dt_s)
         self.gravity_m_s2 = np.array(params.gravity_m_s2, dtype=float)
         self.model = RobotModel(params.urdf_path)
@@ -157,7 +161,7 @@ class World(WorldReads, GripperHolds, StanceSpawn):
         cid, robot, joint_ids = self._cid, self._robot, self._joint_ids
         kp, kd, lim = prm.servo_kp_nm_rad, prm.servo_kd_nm_s_rad, prm.servo_torque_limit_nm
         K, D, dt = prm.hold_stiffness_n_m, prm.hold_damping_n_s_m, self.dt_s
-        hold2 = prm.holding_force_n ** 2
+        hold2_l = self._hold2_l
         torque_control, world_frame = p.TORQUE_CONTROL, p.WORLD_FRAME
         get_joints, set_motors, get_links = p.getJointStates, p.setJointMotorControlArray, p.getLinkStates
         apply_force, step_sim = p.applyExternalForce, p.stepSimulation
@@ -195,7 +199,7 @@ class World(WorldReads, GripperHolds, StanceSpawn):
                         m2 = fx * fx + fy * fy + fz * fz
                         if m2 > peak2[i]:
                             peak2[i] = m2
-                        if m2 > hold2 and fx * nx + fy * ny + fz * nz < 0.0:
+                        if m2 > hold2_l[i] and fx * nx + fy * ny + fz * nz < 0.0:
                             self._detach(i, (fx, fy, fz))
                             fx = fy = fz = 0.0
                         forces[i] = (fx, fy, fz)

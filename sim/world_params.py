@@ -102,3 +102,4 @@ class DetachmentEvent:
     normal_n: float  # component along the outward surface normal (negative: pulling away)
     cause: str = "pull"
     silent: bool = False
+    limit_n: float | None = None  # what that hold could take (the graspable world's, per foothold)

@@ -13,6 +13,7 @@ BENCHES: tuple[str, ...] = (
     "controller.cli.bench_telemetry",
     "controller.cli.bench_loop",
     "controller.cli.bench_soak",
+    "controller.cli.bench_grasp",
 )
 
 

@@ -44,7 +44,9 @@ def add_sim_args(p: argparse.ArgumentParser, config: Path = DEFAULT_CONFIG) -> N
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     from controller.cli.goal_args import add_goal_args
     from controller.cli.telemetry_args import add_rerun_args
+    from controller.cli.terrain_args import add_terrain_file_arg
 
+    add_terrain_file_arg(p)
     add_goal_args(p)
     add_rerun_args(p)
 
@@ -60,6 +62,9 @@ def check_sim_args(args: argparse.Namespace) -> None:
         raise ConfigError(f"--hurst: expected a number in (0, 1), got {args.hurst}")
     if args.rate is not None and not 10.0 <= args.rate <= 2000.0:
         raise ConfigError(f"--rate: expected a number in [10, 2000] Hz, got {args.rate}")
+    from controller.cli.terrain_args import check_terrain_args
+
+    check_terrain_args(args)
     check_max_time(getattr(args, "max_time", None))  # (the commands that have no --max-time: None)
 
 
@@ -111,10 +116,14 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     history = None if on_truth is not None else truth_history_rows(SUMMARY_TRUTH_HISTORY_S, rate, truth_every)
     if getattr(args, "start", None) is not None:
         spawn_xy_m = req.start_xy_m
-    setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst, terrain=terrain,
-                      spawn_xy_m=spawn_xy_m, spawn_yaw_rad=math.radians(req.start_yaw_deg), truth_every=truth_every,
-                      truth_history=history, process=sim_process, rt_priority=40 if realtime_os else None,
-                      faults=faults)
+    from controller.cli.terrain_args import footholds_graspable, hold_field_of, walk_ground
+
+    ground = walk_ground(cfg, args, generated=terrain, goals=req.goals)
+    setup = build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
+                      terrain=ground.height_map, spawn_xy_m=spawn_xy_m, spawn_yaw_rad=math.radians(req.start_yaw_deg),
+                      truth_every=truth_every, truth_history=history, process=sim_process,
+                      rt_priority=40 if realtime_os else None, faults=faults, hold_field=hold_field_of(cfg, ground))
+    foothold_map = ground.grasp if footholds_graspable(cfg) else None
     backend = setup.backend
     steps = req.max_steps if req.goals else 4 * args.cycles
     try:
@@ -124,12 +133,14 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
         if req.goals:
             check_goals_on_map(req, setup.terrain, cfg.stance.foot_x_m, cfg.stance.foot_y_m)
         if getattr(args, "plan_only", False):
-            return plan_only(cfg, args, req, setup, initial, rate)
+            summary = plan_only(cfg, args, req, setup, initial, rate, foothold_map)
+            summary["terrain"] = ground.info
+            return summary
         if on_setup is not None:
             on_setup(setup)
         backend.open(1.0 / rate)
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, setup.terrain, rate,
-                                                                 goals=req.goals),
+                                                                 goals=req.goals, grasp=foothold_map),
                           steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=on_cycle,
                           max_s=max_s or walk_time_limit_s(cfg, steps),
                           progress=not args.quiet, make_telemetry=make_telemetry,
@@ -150,6 +161,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
 
     add_detection_latency(summary)
     summary["start"] = start_summary(spawn)
+    summary["terrain"] = ground.info
+    summary["grasp_world"] = cfg.sim.grasp
     if req.goals:
         summary["goal"] = walk_goal_summary(cfg, req, result, summary, setup.truth)
     summary["sim_process"] = not setup.in_process
@@ -157,7 +170,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
     return summary
 
 
-def plan_only(cfg: Any, args: argparse.Namespace, req: Any, setup: Any, initial: Any, rate: float) -> dict[str, Any]:
+def plan_only(cfg: Any, args: argparse.Namespace, req: Any, setup: Any, initial: Any, rate: float,
+              grasp: Any = None) -> dict[str, Any]:
     """``--plan-only``: the route to the goals from the spawn, planned by the walk's own planner and
     navigator, nothing walked."""
     import time
@@ -169,7 +183,7 @@ def plan_only(cfg: Any, args: argparse.Namespace, req: Any, setup: Any, initial:
 
     if not req.goals:
         raise ConfigError("--plan-only plans the route to a --goal: give one")
-    spec = planner_factory(args.planner, cfg, setup.terrain, rate, goals=req.goals)
+    spec = planner_factory(args.planner, cfg, setup.terrain, rate, goals=req.goals, grasp=grasp)
     planner = spec()
     t0 = time.perf_counter()
     route = plan_route(planner.navigator, planner.plan, initial, req.max_steps)
@@ -228,7 +242,7 @@ def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: flo
         "distance_m": truth.distance_walked_m,
         "speed_m_s": truth.distance_walked_m / walking_s if walking_s > 0 else 0.0,
         "detachments": [{"time_s": d.t_s, "limb": d.limb, "force_n": d.magnitude_n, "cause": d.cause,
-                         "silent": d.silent} for d in ground_truth.detachments],
+                         "silent": d.silent, "limit_n": d.limit_n} for d in ground_truth.detachments],
         "holding_at_end": truth.holding_at_end,
         "adrift": truth.adrift,
         "adrift_since_s": truth.adrift_since_s,
@@ -243,8 +257,14 @@ def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: flo
 def human_summary(r: dict[str, Any]) -> str:
     from controller.cli.grip_report import grip_lines
 
-    lines = [f"planner {r['planner']}, terrain seed {r['terrain_seed']} (sigma {r['sigma_m'] * 1000:.0f} mm, "
-             f"Hurst {r['hurst']:.2f})",
+    t = r.get("terrain") or {}
+    if t.get("source") == "file":
+        p = t["provenance"]
+        where = (f"terrain {p['path']} ({p['format']}, sha256 {p['sha256'][:12]}, {t['resolution_m'] * 1e3:g} mm, "
+                 f"holes {p['hole_fraction'] * 100:.1f} %)")
+    else:
+        where = f"terrain seed {r['terrain_seed']} (sigma {r['sigma_m'] * 1000:.0f} mm, Hurst {r['hurst']:.2f})"
+    lines = [f"planner {r['planner']}, {where}" + (", graspable world" if r.get("grasp_world") == "graspable" else ""),
              f"  steps completed     {r['steps_completed']} of {r['steps_requested']}  (ended in {r['final_phase']}"
              + (f": {r['hold_reason']}" if r['hold_reason'] else "") + ")",
              f"  sim time            {r['sim_time_s']:.2f} s   walking {r['walking_time_s']:.2f} s",

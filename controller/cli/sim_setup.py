@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import Any, TYPE_CHECKING, Sequence
 
 from controller.config import Config
 from controller.terrain import HeightMap
@@ -77,11 +77,17 @@ def terrain_of(cfg: Config, *, seed: int | None = None, sigma_m: float | None = 
     from sim.fractal import fractal_heightmap
 
     t = cfg.sim.terrain
-    return fractal_heightmap(size_m=t.size_m if size_m is None else size_m,
-                             resolution_m=t.resolution_m if resolution_m is None else resolution_m,
-                             sigma_m=t.sigma_m if sigma_m is None else sigma_m,
-                             hurst=t.hurst if hurst is None else hurst,
-                             seed=t.seed if seed is None else seed)
+    hm = fractal_heightmap(size_m=t.size_m if size_m is None else size_m,
+                           resolution_m=t.resolution_m if resolution_m is None else resolution_m,
+                           sigma_m=t.sigma_m if sigma_m is None else sigma_m,
+                           hurst=t.hurst if hurst is None else hurst,
+                           seed=t.seed if seed is None else seed)
+    if t.rocks_per_m2 > 0:
+        from sim.rocks import scatter_rocks
+
+        hm = scatter_rocks(hm, t.rocks_per_m2, t.rock_radius_m, t.rock_height_m, t.rock_spread, t.rock_spacing_m,
+                           seed=t.seed if seed is None else seed)
+    return hm
 
 
 SUMMARY_TRUTH_HISTORY_S = 60.0
@@ -117,7 +123,7 @@ def sim_spec(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | N
              spawn_xy_m: tuple[float, float] = (0.0, 0.0), spawn_yaw_rad: float = 0.0,
              grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
              truth_history: int | None = None,
-             record_truth: bool = True, faults: "Sequence[FaultSpec]" = ()) -> "SimSpec":
+             record_truth: bool = True, faults: "Sequence[FaultSpec]" = (), hold_field: Any = None) -> "SimSpec":
     """The picklable recipe of the simulated robot :func:`build_sim` builds (arguments as there)."""
     from sim.process import SimSpec
 
@@ -128,7 +134,7 @@ def sim_spec(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | N
                    spawn_xy_m=tuple(spawn_xy_m), spawn_yaw_rad=spawn_yaw_rad, foot_x_m=st.foot_x_m,
                    foot_y_m=st.foot_y_m, height_m=st.height_m, grasped=grasped, truth_every=truth_every,
                    truth_history=truth_history, record_truth=record_truth, faults=tuple(faults),
-                   sensors=sensor_params(cfg))
+                   sensors=sensor_params(cfg), hold_field=hold_field)
 
 
 def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | None = None,
@@ -137,7 +143,7 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
               grasped: bool = True, imu_seed: int | None = None, truth_every: int = 1,
               truth_history: int | None = None,
               record_truth: bool = True, process: bool = False, rt_priority: int | None = None,
-              faults: "Sequence[FaultSpec]" = ()) -> SimSetup:
+              faults: "Sequence[FaultSpec]" = (), hold_field: Any = None) -> SimSetup:
     """The simulated robot on its asteroid, ready for ``backend.open(1 / cfg.loop.rate_hz)``.
 
     Args:
@@ -155,10 +161,12 @@ def build_sim(cfg: Config, *, terrain_seed: int | None = None, sigma_m: float | 
             loop's); default SCHED_BATCH.
         faults: world faults (``detach``, ``detach-silent``: :mod:`sim.faults`) the backend injects at
             their physics step; a bus fault is a ``sim.faults.FaultError`` (those are hil's).
+        hold_field: the graspable world's holding model (:mod:`sim.hold_field`; None: holds anywhere).
     """
     spec = sim_spec(cfg, terrain_seed=terrain_seed, sigma_m=sigma_m, hurst=hurst, terrain=terrain,
                     spawn_xy_m=spawn_xy_m, spawn_yaw_rad=spawn_yaw_rad, grasped=grasped, imu_seed=imu_seed,
-                    truth_every=truth_every, truth_history=truth_history, record_truth=record_truth, faults=faults)
+                    truth_every=truth_every, truth_history=truth_history, record_truth=record_truth, faults=faults,
+                    hold_field=hold_field)
     if process:
         from sim.process import SimProcessBackend
 

@@ -74,7 +74,7 @@ def navigation_params(cfg: Config, goals: tuple) -> object:
     g = cfg.gait
     return NavParams(goals=tuple(goals), foot_x_m=cfg.stance.foot_x_m, foot_y_m=cfg.stance.foot_y_m,
                      tolerance_m=g.goal_tolerance_m, yaw_tolerance_deg=g.goal_yaw_tolerance_deg,
-                     max_stride_m=g.stride_m, lead_m=0.625 * g.stride_m, turn_lead_deg=g.turn_lead_deg,
+                     max_stride_m=g.max_stride_m or g.stride_m, lead_m=0.625 * g.stride_m, turn_lead_deg=g.turn_lead_deg,
                      search_radius_m=g.foothold_search_m, max_tries=g.max_tries, min_gia_margin=g.min_gia_margin,
                      min_manipulability=g.min_manipulability)
 

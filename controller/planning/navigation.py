@@ -122,6 +122,7 @@ class FootholdChoice:
     tried: int  # ... planned before one passed
     goal_index: int
     rejected: tuple[str, ...] = ()  # why the choices before it failed
+    candidates_xy_m: tuple[tuple[float, float], ...] = ()  # the best candidates of every limb (telemetry), best first
 
 
 class GraspCells(Protocol):
@@ -237,7 +238,10 @@ class Navigator:
             norm = np.linalg.norm(fix, axis=1, keepdims=True)
             targets = targets + fix * np.minimum(1.0, nav.centroid_fix_m / np.maximum(norm, 1e-12))
         previous = self._limb_of_step.get(step - 1)
-        options = self._options(feet, targets, previous)
+        toward = d / dist if (self.grasp is not None and dist > nav.lead_m) else None
+        options = self._options(feet, targets, previous, toward)
+        if not options and toward is not None:
+            options = self._sparse_options(feet, targets, previous, toward)
         if not options and st.reached:
             raise GoalReached(f"goal reached: base {st.error_m * 1e3:.1f} mm from it{yaw_note} (no step brings it nearer)")
         if not options:
@@ -264,7 +268,8 @@ class Navigator:
             choice = FootholdChoice(limb=limb, foothold_xy_m=(float(xy[0]), float(xy[1])),
                                     target_xy_m=(float(targets[i, 0]), float(targets[i, 1])), gain_m=float(gain),
                                     score=score, candidates=len(options), tried=k + 1, goal_index=st.goal_index,
-                                    rejected=tuple(rejected))
+                                    rejected=tuple(rejected),
+                                    candidates_xy_m=tuple((float(o[2][0]), float(o[2][1])) for o in options[:24]))
             return _with_choice(plan, choice)
         raise NavigationError(f"every foothold tried toward goal {goal.as_list()} failed ({len(rejected)} of "
                               f"{len(options)}): " + "; ".join(rejected[:3]))
@@ -280,10 +285,12 @@ class Navigator:
                 return f"{self.limbs[j]}'s manipulability {w[j]:.3g} below {nav.min_manipulability:.3g} at the end"
         return ""
 
-    def _options(self, feet: np.ndarray, targets: np.ndarray, previous: str | None
-                 ) -> list[tuple[float, int, np.ndarray, float | None]]:
+    def _options(self, feet: np.ndarray, targets: np.ndarray, previous: str | None,
+                 toward: np.ndarray | None = None) -> list[tuple[float, int, np.ndarray, float | None]]:
         """(gain, limb index, foothold xy, score) of every candidate that makes progress, best first; the
-        limb that swung last step only where no other limb gains."""
+        limb that swung last step only where no other limb gains. ``toward`` (a unit vector, on a sparse
+        graspability map away from the goal): no foot steps back against it (a foot that went ahead of its
+        target on the only hold there waits for the others instead of stepping back and forth)."""
         nav = self.nav
         out: list[tuple[float, int, np.ndarray, float | None]] = []
         for i in range(len(self.limbs)):
@@ -294,11 +301,36 @@ class Navigator:
                 continue
             gain = before - np.linalg.norm(xy - targets[i][None, :], axis=1)
             ok = gain >= nav.min_gain_m
+            if toward is not None:
+                ok &= (xy - p[None, :]) @ toward >= 0.0
             for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:nav.max_tries]:
                 out.append((float(gain[k]), i, xy[k], None if score is None else float(score[k])))
         fresh = [o for o in out if self.limbs[o[1]] != previous]
         rest = [o for o in out if self.limbs[o[1]] == previous]
         key = lambda o: (-o[0], o[1])  # noqa: E731 - best gain first, ties in limb order
+        return sorted(fresh, key=key) + sorted(rest, key=key)
+
+    def _sparse_options(self, feet: np.ndarray, targets: np.ndarray, previous: str | None, toward: np.ndarray
+                        ) -> list[tuple[float, int, np.ndarray, float | None]]:
+        """Where no graspable cell brings a foot nearer its target (holds sparser than the stride), ClimbLab's
+        rule: the graspable cell of longest stride toward the goal within the foot's reach, kept within
+        ``search_radius_m`` + a stride of the foot's target so the stance does not stretch apart; the gain
+        is the progress toward the goal."""
+        nav = self.nav
+        out: list[tuple[float, int, np.ndarray, float | None]] = []
+        for i in range(len(self.limbs)):
+            p = feet[i, :2]
+            xy, score = self._graspable_within(p, nav.max_stride_m, p)
+            if len(xy) == 0:
+                continue
+            gain = (xy - p[None, :]) @ toward
+            ok = (gain >= nav.min_gain_m) & (np.linalg.norm(xy - targets[i][None, :], axis=1)
+                                             <= nav.search_radius_m + nav.max_stride_m)
+            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:nav.max_tries]:
+                out.append((float(gain[k]), i, xy[k], float(score[k])))
+        fresh = [o for o in out if self.limbs[o[1]] != previous]
+        rest = [o for o in out if self.limbs[o[1]] == previous]
+        key = lambda o: (-o[0], o[1])  # noqa: E731
         return sorted(fresh, key=key) + sorted(rest, key=key)
 
     def _candidates(self, foot_xy: np.ndarray, target_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -311,22 +343,29 @@ class Navigator:
         if self.grasp is None:  # anywhere: the target, then points nearer the foot
             lam = np.array([1.0, 0.8, 0.6, 0.4])[:, None]
             return foot_xy[None, :] + lam * (target_xy - foot_xy)[None, :], None
+        xy, score = self._graspable_within(target_xy, nav.search_radius_m, foot_xy)
+        if len(xy) == 0:  # none near the target: any graspable cell within the stride (ClimbLab's reach)
+            xy, score = self._graspable_within(foot_xy, nav.max_stride_m, foot_xy)
+        return xy, score
+
+    def _graspable_within(self, centre_xy: np.ndarray, r: float, foot_xy: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """The graspable cells within ``r`` of ``centre_xy`` and a stride of the foot, and their scores."""
         g = self.grasp
         res = float(g.resolution_m)
         x0, y0 = g.origin_m
-        r = nav.search_radius_m
         nx, ny = g.scores.shape
-        i0 = max(0, int(math.floor((target_xy[0] - r - x0) / res)))
-        i1 = min(nx, int(math.ceil((target_xy[0] + r - x0) / res)) + 1)
-        j0 = max(0, int(math.floor((target_xy[1] - r - y0) / res)))
-        j1 = min(ny, int(math.ceil((target_xy[1] + r - y0) / res)) + 1)
+        i0 = max(0, int(math.floor((centre_xy[0] - r - x0) / res)))
+        i1 = min(nx, int(math.ceil((centre_xy[0] + r - x0) / res)) + 1)
+        j0 = max(0, int(math.floor((centre_xy[1] - r - y0) / res)))
+        j1 = min(ny, int(math.ceil((centre_xy[1] + r - y0) / res)) + 1)
         if i0 >= i1 or j0 >= j1:
             return np.zeros((0, 2)), np.zeros(0)
         window = np.asarray(g.scores[i0:i1, j0:j1])
         ii, jj = np.nonzero(window >= g.threshold)
         xy = np.column_stack([x0 + (ii + i0) * res, y0 + (jj + j0) * res])
-        near = (np.linalg.norm(xy - target_xy[None, :], axis=1) <= r) \
-            & (np.linalg.norm(xy - foot_xy[None, :], axis=1) <= nav.max_stride_m)
+        near = (np.linalg.norm(xy - centre_xy[None, :], axis=1) <= r) \
+            & (np.linalg.norm(xy - foot_xy[None, :], axis=1) <= self.nav.max_stride_m)
         return xy[near], window[ii[near], jj[near]].astype(float)
 
 
