@@ -27,6 +27,7 @@ COMMANDS: tuple[str, ...] = (
     "controller.cli.run_cmd",
     "controller.cli.compare_cmd",
     "controller.cli.campaign_cmd",
+    "controller.cli.terrain_cmd",
 )
 
 
