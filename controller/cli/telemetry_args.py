@@ -98,8 +98,9 @@ def thresholds_from_config(cfg: Any) -> Thresholds:
 def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loop: Any = None,
                         terrain: HeightMap | None = None, truth: Callable[[], TruthReading | None] | None = None,
                         cfg: Any = None, announce: Callable[[str], None] | None = print,
-                        linger: bool = False) -> Telemetry | None:
-    """A started Telemetry for the flags, ready (sink open, or failed: a warning), or None for ``--rerun off``."""
+                        linger: bool = False, goals: tuple = (), grasp: Any = None) -> Telemetry | None:
+    """A started Telemetry for the flags, ready (sink open, or failed: a warning), or None for ``--rerun off``.
+    ``goals`` (``Goal``s) and ``grasp`` (a ``GraspMap`` or None) are drawn in the static scene."""
     spec = sink_spec_from_args(args)
     if spec.mode == "off":
         return None
@@ -109,12 +110,32 @@ def telemetry_from_args(args: argparse.Namespace, *, controller: Any = None, loo
         raise TelemetryError(f"--rerun-hz: expected 0 or a number in [1, 2000] Hz, got {hz}")
     batch = {"batch_period_s": SAVE_BATCH_PERIOD_S} if spec.mode == "save" else {}
     tel = Telemetry(spec, controller=controller, loop=loop, truth=truth, terrain=terrain,
-                    thresholds=thresholds, announce=announce, series_hz=hz or None, linger=linger, **batch).start()
+                    thresholds=thresholds, announce=announce, series_hz=hz or None, linger=linger,
+                    goals=tuple(goals), grasp=grasp, **batch).start()
     # the telemetry process starts (imports, sink, static scene) before the loop does, not beside it
     if not tel.wait_ready(READY_TIMEOUT_S):
         warnings.warn(f"rerun: the telemetry process is not ready after {READY_TIMEOUT_S:.0f} s; the run starts "
                       "anyway (telemetry rows wait in the ring, and are dropped when it is full)", TelemetryWarning)
     return tel
+
+
+def route_to_rerun(args: argparse.Namespace, *, terrain: HeightMap | None, goals: tuple, grasp: Any,
+                   plans: list, announce: Callable[[str], None] | None = None) -> list[str]:
+    """``--plan-only``'s recording: the planned route (:func:`controller.telemetry.route.log_route`) to the
+    sink the ``--rerun`` flags name (``save PATH.rrd``, ``connect``, ``spawn``; serve and web are a
+    warning: nothing serves once the command has printed). Says what it did on stderr (or ``announce``);
+    returns the warnings (none for ``--rerun off``). Never raises for a sink that cannot open."""
+    if getattr(args, "rerun", "off") == "off":
+        return []
+    from controller.telemetry.route import send_route
+
+    say = announce or _to_stderr
+    status = send_route(sink_spec_from_args(args), terrain, tuple(goals), grasp, list(plans))
+    for text in status.messages:
+        say(text)
+    for text in status.warnings:
+        say(text)
+    return list(status.warnings)
 
 
 def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], TruthReading | None]:
@@ -137,7 +158,8 @@ def truth_from_ground_truth(ground_truth: Any, mass_kg: float) -> Callable[[], T
 
 
 class TelemetryMaker:
-    """What ``run_walk`` calls to start a walk's telemetry. Its ``telemetry_context`` brings the terrain
+    """What ``run_walk`` calls to start a walk's telemetry. Its ``telemetry_context`` brings the terrain,
+    the goals (``goals``: a tuple of ``Goal``) and the graspability map (``grasp``: a ``GraspMap`` or None)
     and, from a simulated world, the ground truth and the mass; a robot has no ground truth, and its
     recording then shows commands, encoders, IMU, the monitor, plans and the loop, with the base where
     the plan puts it.
@@ -155,10 +177,11 @@ class TelemetryMaker:
         self.made: list[Telemetry] = []
 
     def __call__(self, *, controller: Any, loop: Any, terrain: HeightMap | None = None, truth: Any = None,
-                 mass_kg: float | None = None) -> Telemetry | None:
+                 mass_kg: float | None = None, goals: tuple = (), grasp: Any = None) -> Telemetry | None:
         provider = truth_from_ground_truth(truth, float(mass_kg)) if truth is not None else None
         tel = telemetry_from_args(self.args, controller=controller, loop=loop, terrain=terrain, truth=provider,
-                                  cfg=self.cfg, announce=_to_stderr, linger=self.linger_s != 0)
+                                  cfg=self.cfg, announce=_to_stderr, linger=self.linger_s != 0,
+                                  goals=tuple(goals or ()), grasp=grasp)
         if tel is not None:
             self.made.append(tel)
         return tel

@@ -12,7 +12,11 @@ What an operator watches, on one screen, without building a view by hand:
 
 The time panel starts on ``sim_time`` (the robot's clock), not the tick counter. A robot (``run``)
 has no ground truth: its layout leaves out the GIA margin and the world's hold forces, and the hold
-plot shows the controller's estimate alone.
+plot shows the controller's estimate alone. The 3D view shows everything under ``world/``: with goals
+also the goals (``world/goal/<k>``), the graspable cells (``world/graspability``) and each step's
+candidates and target (``world/plan/candidates``, ``world/plan/target``).
+
+A planned route (``sim --plan-only``) has its own layout, :func:`route_blueprint`.
 """
 
 from __future__ import annotations
@@ -63,6 +67,25 @@ def blueprint(joint_names: Sequence[str], limbs: Sequence[str], *, truth: bool) 
     return rrb.Blueprint(
         rrb.Horizontal(left, rrb.Vertical(*right, row_shares=shares), column_shares=[3.0, 2.0]),
         rrb.TimePanel(timeline=DEFAULT_TIMELINE),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        auto_views=False,
+    )
+
+
+ROUTE_VIEW = "Planned route"
+ROUTE_TIMELINE = "step"
+
+
+def route_blueprint() -> Any:
+    """The layout of a planned route (``sim --plan-only``): the 3D world, the plan log, on the ``step``
+    timeline (step k's choice and the stance after it; the whole route is static)."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Vertical(rrb.Spatial3DView(name=ROUTE_VIEW, origin="/", contents=["/world/**"]),
+                     rrb.TextLogView(name=LOG_VIEW, origin="/log"), row_shares=[5.0, 1.5]),
+        rrb.TimePanel(timeline=ROUTE_TIMELINE),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         auto_views=False,

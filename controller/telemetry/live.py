@@ -38,8 +38,9 @@ from controller.robot.describe import URDF_PATH
 from controller.telemetry import layout as L
 from controller.telemetry.drain import DISCARDED, LOGGED, DrainJob, drain_main
 from controller.telemetry.layout import TruthProvider
-from controller.telemetry.logger import Thresholds
+from controller.telemetry.logger import Thresholds, as_cloud
 from controller.telemetry.ring import Event, EventQueue, TelemetryRing
+from controller.telemetry.scene import StaticScene
 from controller.telemetry.sinks import SinkSpec, SinkStatus
 from controller.terrain import HeightMap
 
@@ -80,6 +81,11 @@ class Telemetry:
     tau, time scale. ``loop`` (a FixedRateLoop) gives the timing of each cycle. ``truth`` is an optional
     :data:`TruthProvider`, called in the loop thread, for what only a simulator knows. Everything the
     telemetry process needs (spec, terrain, thresholds, joint names, limbs, URDF, rates) must pickle.
+
+    ``goals`` (``controller.planning.navigation.Goal``s) and ``grasp`` (a ``GraspMap``, or None) join the
+    static scene: the map is reduced here, before the loop starts, to its graspable cells' cloud
+    (:func:`controller.telemetry.scene.grasp_cloud`, at most 50k points), and both travel to the telemetry
+    process as the first event (kind "scene", tick -1), logged before any row.
     """
 
     def __init__(self, spec: SinkSpec, *, controller: Any = None, loop: Any = None,
@@ -88,7 +94,8 @@ class Telemetry:
                  limbs: tuple[str, ...] = ("lf", "lh", "rh", "rf"), urdf_path: Path = URDF_PATH,
                  capacity: int = 8192, batch_period_s: float = 0.1, rate_3d_hz: float = 30.0,
                  app_id: str = "astroclimb", announce: Callable[[str], None] | None = print,
-                 feet_from_model: bool = True, series_hz: float | None = None, linger: bool = False) -> None:
+                 feet_from_model: bool = True, series_hz: float | None = None, linger: bool = False,
+                 goals: tuple = (), grasp: Any = None) -> None:
         self.spec = spec
         loop_hz = float(getattr(loop, "rate_hz", 0.0) or 0.0)
         # time series every this many cycles (events are still taken every cycle): 500 Hz rows are more
@@ -117,6 +124,8 @@ class Telemetry:
             initial_base=(np.asarray(initial.base_pos_m, float), np.asarray(initial.base_quat_xyzw, float))
             if initial is not None else None)
         self.events = EventQueue()
+        if goals or grasp is not None:
+            self.events.put(Event(-1, 0.0, "scene", StaticScene(tuple(goals), as_cloud(grasp))))
         self._costs = np.zeros(COST_SAMPLES)
         self._n_cost = 0
         self.push_errors = 0

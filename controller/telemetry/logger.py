@@ -17,7 +17,9 @@ from controller.runtime.gait import Phase, Transition
 from controller.runtime.grip import HoldStatus
 from controller.telemetry import layout as L
 from controller.telemetry.ring import Event
-from controller.telemetry.scene import RobotPoser, plane_quad, terrain_mesh
+from controller.telemetry.scene import (GOAL_ARROW_M, GOAL_RING_RADIUS_M, SURFACE_LIFT_M, GraspCloud, RobotPoser,
+                                        StaticScene, grasp_cloud, ground_z, plane_quad, ring_xy, score_colors,
+                                        terrain_mesh)
 from controller.terrain import HeightMap
 
 WORLD_FRAME = "tf#/world"
@@ -58,13 +60,19 @@ class RerunLogger:
         self._prev_state: dict[str, float] = {}  # per state entity: the last row's code
         self._gait_state_started = False
         self.rows_logged = 0
+        self.terrain: HeightMap | None = None  # log_static's: candidates and targets stand on it
+        self.scene = StaticScene()  # the goals and the graspability map, once logged
+        self._choice_shown = False  # world/plan/candidates and target hold a step's choice
 
     # ------------------------------------------------------------------ static scene
-    def log_static(self, terrain: HeightMap | None) -> None:
+    def log_static(self, terrain: HeightMap | None, goals: Sequence[Any] = (), grasp: Any = None) -> None:
+        """The scene: terrain, robot, the series' styles; with ``goals`` (``Goal``s) and ``grasp`` (a
+        ``GraspMap`` or its :class:`GraspCloud`) also the goals and the graspable cells."""
         import rerun as rr
         from rerun.urdf import UrdfTree
 
         rec = self.rec
+        self.terrain = terrain
         if terrain is not None:
             m = terrain_mesh(terrain)
             rec.log("world/terrain", rr.Mesh3D(vertex_positions=m.vertices_m, triangle_indices=m.triangles,
@@ -109,12 +117,24 @@ class RerunLogger:
                 static=True)
         rec.log("monitor/level", rr.SeriesLines(names=["level (0 normal, 1 warn, 2 slow, 3 stop)"]), static=True)
         rec.log("telemetry/dropped_rows", rr.SeriesLines(names=["dropped telemetry rows"]), static=True)
+        if goals or grasp is not None:
+            self.log_scene(StaticScene(tuple(goals), as_cloud(grasp)))
+
+    def log_scene(self, scene: StaticScene) -> None:
+        """The goals (``world/goal/<k>``) and the graspable cells (``world/graspability``), static."""
+        self.scene = scene
+        log_goals(self.rec, scene.goals, self.terrain)
+        if scene.grasp is not None:
+            log_grasp(self.rec, scene.grasp)
 
     # ------------------------------------------------------------------ batches
     def log_batch(self, rows: np.ndarray, events: list[Event], dropped_rows: int) -> None:
         """Log ``rows`` (n, WIDTH) and the events up to them."""
         import rerun as rr
 
+        for e in events:
+            if e.kind == "scene":  # the static scene's goals and graspability (Telemetry sends it first)
+                self.log_scene(e.payload)
         ok = np.isfinite(rows[:, L.TICK]) & np.isfinite(rows[:, L.T_S])
         rows = rows[ok]
         plan_events = [e for e in events if e.kind == "plan"]
@@ -371,8 +391,17 @@ class RerunLogger:
         if path.ndim == 2 and len(path) >= 2 and np.all(np.isfinite(path)):
             rec.log("world/plan/swing_path", rr.LineStrips3D([path], colors=[[90, 160, 255]], radii=0.002))
         foothold = np.asarray(plan.foothold_world_m, dtype=float)
+        choice = getattr(plan, "choice", None)
+        grasp = self.scene.grasp
         if np.all(np.isfinite(foothold)):
-            rec.log("world/plan/foothold", rr.Points3D([foothold], colors=[[90, 160, 255]], radii=0.01))
+            rec.log("world/plan/foothold", foothold_points(foothold, choice, grasp.threshold if grasp else None))
+        if choice is not None:
+            log_choice(rec, choice, self.terrain, foothold)
+            self._choice_shown = True
+        elif self._choice_shown:  # a step without a choice: the last one's candidates are not its
+            rec.log("world/plan/candidates", rr.Clear(recursive=False))
+            rec.log("world/plan/target", rr.Clear(recursive=False))
+            self._choice_shown = False
         p, nrm = np.asarray(plan.plane_point_m, float), np.asarray(plan.plane_normal, float)
         if np.all(np.isfinite(p)) and np.all(np.isfinite(nrm)) and np.linalg.norm(nrm) > 0:
             verts, tris = plane_quad(p, nrm, 0.15)
@@ -384,13 +413,15 @@ class RerunLogger:
             f"step plan {plan.limb}: swing {plan.swing.duration_s:.2f} s, base move {plan.base_move.duration_s:.2f} s, "
             f"planned max |dL/dt| {f.max_dlin_n:.3g} N / {f.max_dang_nm:.3g} N m, min GIA margin {f.min_gia_margin:.3g}",
             level="INFO"))
+        if choice is not None:
+            rec.log("log/plan", rr.TextLog(choice_text(choice, grasp.threshold if grasp else None), level="INFO"))
 
     def _log_text(self, events: list[Event]) -> None:
         import rerun as rr
 
         groups: dict[str, tuple[list[float], list[int], list[str], list[str]]] = {}
         for e in events:
-            if e.kind == "plan":
+            if e.kind in ("plan", "scene"):
                 continue
             entity, text, level = _describe(e)
             g = groups.setdefault(entity, ([], [], [], []))
@@ -407,6 +438,102 @@ class RerunLogger:
             self.rec.send_columns("gait/state", [rr.TimeColumn("sim_time", duration=[e.payload.t_s for e in moves]),
                                                  rr.TimeColumn("tick", sequence=[e.tick for e in moves])],
                                   rr.StateChange.columns(state=[e.payload.target.value for e in moves]))
+
+
+# ---------------------------------------------------------------------- goals, graspability, choices
+GOAL_COLOR = [255, 200, 0]  # the last goal (where the walk ends)
+WAYPOINT_COLOR = [130, 200, 255]  # the goals before it
+CANDIDATE_COLOR = [150, 150, 150]
+TARGET_COLOR = [255, 70, 200]
+FOOTHOLD_COLOR = [90, 160, 255]  # a foothold without a graspability score
+
+
+def as_cloud(grasp: Any) -> GraspCloud | None:
+    """A graspability map as its cloud (a GraspCloud stays one; None stays None)."""
+    if grasp is None or isinstance(grasp, GraspCloud):
+        return grasp
+    return grasp_cloud(grasp)
+
+
+def goal_label(k: int, goal: Any, last: bool) -> str:
+    yaw = getattr(goal, "yaw_deg", None)
+    where = f"({goal.x_m:.3f}, {goal.y_m:.3f}) m" + (f", yaw {yaw:g} deg" if yaw is not None else "")
+    return f"{'goal' if last else 'waypoint'} {k}: {where}"
+
+
+def log_goals(rec: Any, goals: Sequence[Any], terrain: HeightMap | None) -> None:
+    """Each goal at ``world/goal/<k>``: a labelled point on the terrain with a ring about it
+    (``.../ring``) and, when it has a yaw, an arrow that way (``.../yaw``); the last one larger and gold."""
+    import rerun as rr
+
+    for k, g in enumerate(goals):
+        last = k == len(goals) - 1
+        color = GOAL_COLOR if last else WAYPOINT_COLOR
+        xy = np.array([float(g.x_m), float(g.y_m)])
+        z = float(ground_z(terrain, xy[None])[0]) + SURFACE_LIFT_M
+        p = np.array([xy[0], xy[1], z])
+        rec.log(f"world/goal/{k}", rr.Points3D([p], colors=[color], radii=0.012 if last else 0.008,
+                                               labels=[goal_label(k, g, last)], show_labels=True), static=True)
+        ring = ring_xy(xy, GOAL_RING_RADIUS_M * (1.0 if last else 0.7))
+        ring3 = np.column_stack([ring, ground_z(terrain, ring, z - SURFACE_LIFT_M) + SURFACE_LIFT_M])
+        rec.log(f"world/goal/{k}/ring", rr.LineStrips3D([ring3], colors=[color], radii=0.0015 if last else 0.001),
+                static=True)
+        yaw = getattr(g, "yaw_deg", None)
+        if yaw is not None:
+            a = np.radians(float(yaw))
+            rec.log(f"world/goal/{k}/yaw", rr.Arrows3D(origins=[p], vectors=[[GOAL_ARROW_M * np.cos(a),
+                                                                                GOAL_ARROW_M * np.sin(a), 0.0]],
+                                                       colors=[color], radii=0.003), static=True)
+
+
+def log_grasp(rec: Any, cloud: GraspCloud) -> None:
+    """The graspable cells at ``world/graspability``, coloured by score (amber at the threshold, green at 1)."""
+    import rerun as rr
+
+    rec.log("world/graspability", rr.Points3D(cloud.positions_m, colors=cloud.colors_rgb, radii=cloud.radius_m),
+            static=True)
+
+
+def foothold_points(foothold_m: np.ndarray, choice: Any, threshold: float | None) -> Any:
+    """The step's foothold: blue, or coloured by its graspability when the choice scored it."""
+    import rerun as rr
+
+    score = getattr(choice, "score", None)
+    if score is None:
+        return rr.Points3D([foothold_m], colors=[FOOTHOLD_COLOR], radii=0.01)
+    color = score_colors(np.array([score]), threshold)[0]
+    return rr.Points3D([foothold_m], colors=[color], radii=0.01, labels=[f"{choice.limb} {score:.2f}"])
+
+
+def log_choice(rec: Any, choice: Any, terrain: HeightMap | None, foothold_m: np.ndarray) -> None:
+    """A step's choice: the best candidates (``world/plan/candidates``, small grey points on the terrain)
+    and the limb's target (``world/plan/target``)."""
+    import rerun as rr
+
+    fz = float(foothold_m[2]) if np.isfinite(foothold_m[2]) else 0.0
+    cand = np.asarray(choice.candidates_xy_m, dtype=float).reshape(-1, 2)
+    if len(cand):
+        pts = np.column_stack([cand, ground_z(terrain, cand, fz) + SURFACE_LIFT_M])
+        rec.log("world/plan/candidates", rr.Points3D(pts, colors=np.tile(CANDIDATE_COLOR, (len(pts), 1)), radii=0.004))
+    else:
+        rec.log("world/plan/candidates", rr.Clear(recursive=False))
+    t = np.asarray(choice.target_xy_m, dtype=float).reshape(1, 2)
+    if np.all(np.isfinite(t)):
+        tp = np.column_stack([t, ground_z(terrain, t, fz) + SURFACE_LIFT_M])
+        rec.log("world/plan/target", rr.Points3D(tp, colors=[TARGET_COLOR], radii=0.007,
+                                                 labels=[f"{choice.limb} target"]))
+
+
+def choice_text(choice: Any, threshold: float | None = None) -> str:
+    """One line of how a step's limb and foothold were chosen."""
+    score = getattr(choice, "score", None)
+    grasp = "anywhere" if score is None else f"{score:.2f}" + (f" (threshold {threshold:g})" if threshold is not None else "")
+    rejected = tuple(getattr(choice, "rejected", ()))
+    text = (f"choice {choice.limb} toward goal {choice.goal_index}: gain {choice.gain_m * 1e3:.1f} mm, graspability "
+            f"{grasp}, tried {choice.tried} of {choice.candidates} candidates, {len(rejected)} rejected")
+    if rejected:
+        text += f" (first: {rejected[0]})"
+    return text
 
 
 _SIG_COLORS = [[60, 160, 255], [240, 200, 40], [250, 130, 30], [230, 40, 40]]

@@ -117,3 +117,100 @@ def plane_quad(point_m: np.ndarray, normal: np.ndarray, half_size_m: float) -> t
     h = half_size_m
     verts = np.array([p + h * (-u - v), p + h * (u - v), p + h * (u + v), p + h * (-u + v)])
     return verts, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+
+
+# ---------------------------------------------------------------------- goals and graspability
+MAX_GRASP_POINTS = 50_000
+SURFACE_LIFT_M = 0.002  # markers on the ground sit this far above it, so the decimated mesh hides none
+GOAL_RING_RADIUS_M = 0.03
+GOAL_ARROW_M = 0.08
+_BELOW = np.array([230, 60, 50], dtype=float)  # below the threshold: red
+_LOW = np.array([250, 200, 40], dtype=float)  # at the threshold: amber
+_HIGH = np.array([40, 200, 90], dtype=float)  # a perfect grasp: green
+
+
+def score_colors(scores: np.ndarray, threshold: float | None) -> np.ndarray:
+    """(N, 3) uint8 colours of graspability scores: amber at ``threshold`` to green at 1, red below it
+    (``threshold`` None: the whole range 0..1 from amber to green)."""
+    s = np.nan_to_num(np.asarray(scores, dtype=float).reshape(-1), nan=0.0)
+    thr = 0.0 if threshold is None else float(threshold)
+    t = np.clip((s - thr) / (1.0 - thr), 0.0, 1.0) if thr < 1.0 else (s >= thr).astype(float)
+    out = _LOW + t[:, None] * (_HIGH - _LOW)
+    out[s < thr] = _BELOW
+    return out.astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class GraspCloud:
+    """The graspable cells of a graspability map as points on its surface, at most ``MAX_GRASP_POINTS``:
+    with ``stride`` > 1 each ``stride`` x ``stride`` block of cells is one point, its best graspable
+    cell. Plain arrays: it pickles small (what crosses to the telemetry process instead of the map)."""
+
+    positions_m: np.ndarray  # (N, 3) float32
+    scores: np.ndarray  # (N,) float32
+    colors_rgb: np.ndarray  # (N, 3) uint8, by score
+    threshold: float
+    resolution_m: float
+    stride: int
+    graspable_cells: int  # before decimation
+
+    @property
+    def radius_m(self) -> float:
+        """A point's radius: half the side of the block it stands for."""
+        return 0.5 * self.resolution_m * self.stride
+
+
+def grasp_cloud(grasp: object, max_points: int = MAX_GRASP_POINTS) -> GraspCloud:
+    """The :class:`GraspCloud` of a :class:`controller.ground.graspability.GraspMap` (cells scoring at or
+    above its threshold, known ones only), z the map's own surface height plus ``SURFACE_LIFT_M``."""
+    scores = np.asarray(grasp.scores, dtype=np.float32)  # type: ignore[attr-defined]
+    z = np.asarray(grasp.z_m, dtype=float)  # type: ignore[attr-defined]
+    known = getattr(grasp, "known", None)
+    thr = float(grasp.threshold)  # type: ignore[attr-defined]
+    res = float(grasp.resolution_m)  # type: ignore[attr-defined]
+    x0, y0 = (float(v) for v in grasp.origin_m)  # type: ignore[attr-defined]
+    ok = (scores >= thr) & np.isfinite(z)
+    if known is not None:
+        ok &= np.asarray(known, dtype=bool)
+    ii, jj = np.nonzero(ok)
+    ss = scores[ii, jj]
+    n = len(ii)
+    stride = 1
+    if n > max_points:
+        stride = max(2, math.ceil(math.sqrt(n / max_points)))
+        while True:
+            ny_blocks = -(-scores.shape[1] // stride)
+            key = (ii // stride) * ny_blocks + jj // stride
+            order = np.lexsort((-ss, key))  # blocks in order, the best cell first in each
+            first = np.r_[True, key[order][1:] != key[order][:-1]]
+            if first.sum() <= max_points:
+                break
+            stride += 1
+        keep = order[first]
+        ii, jj, ss = ii[keep], jj[keep], ss[keep]
+    pos = np.stack([x0 + ii * res, y0 + jj * res, z[ii, jj] + SURFACE_LIFT_M], axis=1).astype(np.float32)
+    return GraspCloud(pos, ss.astype(np.float32), score_colors(ss, thr), thr, res, stride, n)
+
+
+def ground_z(terrain: HeightMap | None, xy_m: np.ndarray, fallback_z: float = 0.0) -> np.ndarray:
+    """(N,) heights of the terrain under the (N, 2) points (``fallback_z`` without a terrain)."""
+    xy = np.asarray(xy_m, dtype=float).reshape(-1, 2)
+    if terrain is None or len(xy) == 0:
+        return np.full(len(xy), float(fallback_z))
+    z = np.asarray(terrain.height(xy[:, 0], xy[:, 1]), dtype=float).reshape(-1)
+    return np.where(np.isfinite(z), z, fallback_z)
+
+
+def ring_xy(center_xy: np.ndarray, radius_m: float, n: int = 48) -> np.ndarray:
+    """(n + 1, 2) a closed circle about ``center_xy``."""
+    a = np.linspace(0.0, 2.0 * math.pi, n + 1)
+    return np.asarray(center_xy, dtype=float)[None, :2] + radius_m * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+@dataclass(frozen=True)
+class StaticScene:
+    """What the goal-directed gait adds to the static scene: the goals (``Goal``: ``x_m``, ``y_m``,
+    ``yaw_deg`` or None) and the graspability map's cloud (None: grasp anywhere). Pickles small."""
+
+    goals: tuple = ()
+    grasp: GraspCloud | None = None
