@@ -63,6 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--duration", type=float, default=None, help="serve this long (s) and exit (default: until stopped)")
     e.add_argument("--start", default=None, metavar="X,Y[,YAW_DEG]",
                    help="where the robot stands (terrain frame; give `run` the same --start and --terrain)")
+    from controller.cli.terrain_args import add_terrain_file_arg
+
+    add_terrain_file_arg(e)
     add_fault_args(e)
     e.set_defaults(func=run_emulate)
 
@@ -185,10 +188,16 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     if maker is None:
         maker = own_maker = telemetry_maker(args, cfg)
     rate = args.rate or cfg.loop.rate_hz
+    from controller.cli.terrain_args import footholds_graspable, hold_field_of, walk_ground
+
+    ground = walk_ground(cfg, args, generated=terrain, goals=req.goals)
     rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=args.sigma, hurst=args.hurst,
-                             terrain=terrain, spawn_xy_m=spawn_xy_m, spawn_yaw_rad=math.radians(req.start_yaw_deg),
-                             truth_history=truth_history_rows(SUMMARY_TRUTH_HISTORY_S, rate)),
+                             terrain=ground.height_map, spawn_xy_m=spawn_xy_m,
+                             spawn_yaw_rad=math.radians(req.start_yaw_deg),
+                             truth_history=truth_history_rows(SUMMARY_TRUTH_HISTORY_S, rate),
+                             hold_field=hold_field_of(cfg, ground)),
               rate_hz=rate, faults=faults)
+    foothold_map = ground.grasp if footholds_graspable(cfg) else None
     log = FaultLog(tuple(j.name for j in rig.hw.joints))
     steps = req.max_steps if req.goals else 4 * args.cycles
     if req.goals:
@@ -212,14 +221,15 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
 
         try:
             result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, rig.sim.terrain, rate,
-                                                                     goals=req.goals),
+                                                                     goals=req.goals, grasp=foothold_map),
                               steps=steps, rate_hz=rate, paced=args.realtime, on_cycle=cycle,
                               max_s=max_s or walk_time_limit_s(cfg, steps),
                               progress=not args.quiet, make_telemetry=maker,
                               on_loop_end=backend.close, planner_process=planner_process,
                               stop_after_s=getattr(args, "max_time", None),
                               telemetry_context={"terrain": rig.sim.terrain, "truth": rig.sim.truth,
-                                                 "mass_kg": model.total_mass_kg})
+                                                 "mass_kg": model.total_mass_kg, "goals": req.goals,
+                                                 "grasp": ground.grasp})
         finally:
             backend.close()
             if own_maker is not None:
@@ -239,6 +249,8 @@ def hil_walk(cfg: Any, args: argparse.Namespace, on_cycle=None, *, max_s: float 
     from controller.cli.sim_cmd import start_summary, walk_goal_summary
 
     summary["start"] = start_summary(spawn)
+    summary["terrain"] = ground.info
+    summary["grasp_world"] = cfg.sim.grasp
     if req.goals:
         summary["goal"] = walk_goal_summary(cfg, req, result, summary, rig.sim.truth)
     loop = result.loop
@@ -328,10 +340,17 @@ def run_emulate(args: argparse.Namespace, ready: threading.Event | None = None,
 
         s = Goal.parse(start, "--start")
         spawn_xy, spawn_yaw = (s.x_m, s.y_m), math.radians(s.yaw_deg or 0.0)
+    from controller.cli.terrain_args import check_terrain_args, hold_field_of, walk_ground
+
+    check_terrain_args(args)
+    ground = walk_ground(cfg, args)
     rig = Rig(cfg, build_sim(cfg, terrain_seed=args.terrain_seed, sigma_m=sigma, hurst=hurst, spawn_xy_m=spawn_xy,
-                             spawn_yaw_rad=spawn_yaw),
+                             spawn_yaw_rad=spawn_yaw, terrain=ground.height_map, hold_field=hold_field_of(cfg, ground)),
               rate_hz=rate, faults=faults_of(args),
               wall_clock=True)
+    note = rig.world.spawn.search_note
+    if note:
+        print(f"hil emulate: start: {note}", file=sys.stderr, flush=True)
     stop = stop or threading.Event()
     previous = {}
     switch = sys.getswitchinterval()

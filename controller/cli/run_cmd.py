@@ -40,8 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=None,
                    help="walk this many steps instead (1 = one limb's release, swing, grasp and base move)")
     p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the config's)")
-    p.add_argument("--terrain", type=Path, default=None,
-                   help="height map (.npy written by HeightMap.save) in the start-up frame; default: level ground")
+    p.add_argument("--terrain", type=Path, default=None, metavar="FILE",
+                   help="the ground: a scan (.pcd, .ply: put in its regression plane's frame) or a height map (.npy "
+                        "written by HeightMap.save); the walk's frame is then the map's, the robot at --start in it "
+                        "(give `hil emulate` the same file and start); default: level ground in the start-up frame")
     p.add_argument("--torque-off-on-exit", action="store_true",
                    help="however the run ends, relax the joints (torque off) with the grippers closed; "
                         "overrides [hardware] on_exit (default \"hold\": joints keep position)")
@@ -139,7 +141,13 @@ def run(args: argparse.Namespace) -> int:
         setup = dataclasses.replace(setup, on_exit="torque_off")
     rate = args.rate or cfg.loop.rate_hz
     model = RobotModel(cfg.urdf_path)
-    terrain = HeightMap.load(args.terrain) if args.terrain else None
+    ground = None
+    terrain = None
+    if args.terrain:
+        from controller.cli.terrain_args import walk_ground
+
+        ground = walk_ground(cfg, args, goals=req.goals)
+        terrain = ground.height_map
     maker = telemetry_maker(args, cfg)
     backend = HardwareBackend(setup)
     state = backend.open(1.0 / rate)  # checks every device; raises naming the first one that fails
@@ -160,7 +168,11 @@ def run(args: argparse.Namespace) -> int:
         if keys is not None and not args.json:
             print(f"astroclimb: {RESUME_KEY} + Enter (or kill -USR2 {os.getpid()}) asks a HOLD to resume the walk",
                   file=sys.stderr, flush=True)
-        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate, goals=req.goals),
+        from controller.cli.terrain_args import footholds_graspable
+
+        grasp = ground.grasp if ground is not None and footholds_graspable(cfg) else None
+        result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate, goals=req.goals,
+                                                                 grasp=grasp),
                           steps=steps, rate_hz=rate, paced=True, realtime_os=not args.no_rt,
                           progress=not args.json, on_loop_end=backend.close, stop=stop,
                           stop_after_s=args.max_time,
@@ -174,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
             keys.close()
         backend.close()  # leaves the actuators in the exit state (on_exit), on every path out
     summary = walk_summary(result, args.planner)
+    if ground is not None:
+        summary["terrain"] = ground.info
     if req.goals:  # a robot has no world's truth: its own estimate (legged odometry on the held feet) judges
         from controller.cli.goal_args import goal_summary
 

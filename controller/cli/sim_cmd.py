@@ -147,7 +147,8 @@ def simulate(cfg: Any, args: argparse.Namespace, on_cycle=None, make_telemetry=N
                           spin_s=spin_s, realtime_os=realtime_os, profile=profile,
                           planner_process=planner_process, stop_after_s=getattr(args, "max_time", None),
                           telemetry_context={"terrain": setup.terrain, "truth": setup.truth,
-                                             "mass_kg": model.total_mass_kg})
+                                             "mass_kg": model.total_mass_kg, "goals": req.goals,
+                                             "grasp": ground.grasp})
     finally:
         backend.close()
         if own_maker is not None:
@@ -190,6 +191,10 @@ def plan_only(cfg: Any, args: argparse.Namespace, req: Any, setup: Any, initial:
     summary = route_summary(req, route, cfg.gait.goal_tolerance_m, cfg.gait.goal_yaw_tolerance_deg, initial,
                             time.perf_counter() - t0)
     summary.update(planner=args.planner, start=start_summary(setup.spawn), final_phase="planned", hold_reason="")
+    from controller.cli.telemetry_args import route_to_rerun
+
+    summary["warnings"] = route_to_rerun(args, terrain=setup.terrain, goals=req.goals, grasp=grasp,
+                                         plans=route.plans)
     return summary
 
 

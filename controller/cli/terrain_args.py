@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,6 +115,8 @@ def walk_ground(cfg: Any, args: argparse.Namespace, generated: Any = None, goals
             hm = terrain_of(cfg, seed=getattr(args, "terrain_seed", None), sigma_m=getattr(args, "sigma", None),
                             hurst=getattr(args, "hurst", None))
         info = {"source": "fractal"}
+    if path is not None:
+        check_room_for_robot(hm, cfg.stance.foot_x_m, cfg.stance.foot_y_m, f"--terrain {path}")
     info["resolution_m"] = float(hm.resolution_m)
     info["extent_m"] = [float(v) for v in hm.extent_m]
     grasp = None
@@ -129,6 +132,18 @@ def walk_ground(cfg: Any, args: argparse.Namespace, generated: Any = None, goals
                                 "time_s": time.perf_counter() - t0, "world": cfg.sim.grasp,
                                 "footholds": "graspable" if footholds_graspable(cfg) else "anywhere"}
     return WalkGround(hm, scan, grasp, info)
+
+
+def check_room_for_robot(height_map: Any, foot_x_m: float, foot_y_m: float, what: str) -> None:
+    """A map too small for the robot to stand on anywhere is one ConfigError naming its size and the
+    stance's (the feet at +-foot_x, +-foot_y about the base, any yaw, and a palm's margin)."""
+    from controller.errors import ConfigError
+
+    x0, x1, y0, y1 = height_map.extent_m
+    need = 2.0 * (math.hypot(foot_x_m, foot_y_m) + 0.02)
+    if min(x1 - x0, y1 - y0) < need:
+        raise ConfigError(f"{what}: the map covers {x1 - x0:.3f} x {y1 - y0:.3f} m, too small for the robot: its "
+                          f"stance needs {need:.3f} x {need:.3f} m (feet at +-{foot_x_m:g}, +-{foot_y_m:g} m, any yaw)")
 
 
 def hold_field_of(cfg: Any, ground: WalkGround) -> Any:

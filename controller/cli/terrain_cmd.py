@@ -81,8 +81,10 @@ def synthesize(cfg: Any, args: argparse.Namespace) -> dict[str, Any]:
             "height_map": str(truth)}
 
 
-def describe(cfg: Any, path: Path, resolution_m: float | None = None, cache: bool = True) -> tuple[dict, Any, Any]:
-    """The command's figures for ``path`` (and the ground and graspability map, for a caller that shows them)."""
+def describe(cfg: Any, path: Path, resolution_m: float | None = None, cache: bool = True
+             ) -> tuple[dict, Any, Any, list]:
+    """The command's figures for ``path`` (and the ground, the graspability map and its targets, for a caller
+    that shows them)."""
     import dataclasses
 
     from controller.cli.terrain_args import grasp_map_of
@@ -117,7 +119,7 @@ def describe(cfg: Any, path: Path, resolution_m: float | None = None, cache: boo
                      "score": float(t.score)} for k, t in enumerate(targets)],
         "stages_s": stages, "time_s": float(sum(stages.values())),
     }
-    return out, ground, grasp
+    return out, ground, grasp, targets
 
 
 def run(args: argparse.Namespace) -> int:
@@ -129,14 +131,15 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--targets: expected a whole number >= 0, got {args.targets}")
     cfg = config_of(args)
     written = synthesize(cfg, args) if args.synthesize else None
-    out, ground, grasp = describe(cfg, args.file, args.resolution, cache=not args.no_cache)
+    out, ground, grasp, targets = describe(cfg, args.file, args.resolution, cache=not args.no_cache)
     listed = dict(out, targets=out["targets"][:args.targets], targets_total=len(out["targets"]))
     if written is not None:
         listed["synthesized"] = written
     if args.rerun is not None:
         from controller.telemetry.route import save_route_rrd
 
-        save_route_rrd(args.rerun, ground.height_map, (), grasp, [])
+        status = save_route_rrd(args.rerun, ground.height_map, (), grasp, [], targets=targets)
+        listed["warnings"] = list(getattr(status, "warnings", []))
         listed["rerun"] = str(args.rerun)
     emit(listed, args.json, human)
     return 0

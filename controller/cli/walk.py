@@ -89,7 +89,7 @@ def planner_factory(name: str, cfg: Config, terrain: Terrain, rate_hz: float, *,
         raise AstroclimbError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")
     nav = navigation_params(cfg, goals) if goals else None
     return PlannerSpec(name, str(cfg.urdf_path), terrain, PlannerParams.from_config(cfg, dt_s=1.0 / rate_hz),
-                       nav, grasp if goals else None)
+                       nav, grasp)
 
 
 def walk_time_limit_s(cfg: Config, steps: int) -> float:
@@ -154,7 +154,8 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
         worker = PlannerWorker(make_planner, deterministic=backend.lockstep)
     worker.start()
     controller = Controller(params, worker, initial, stop, model=model,
-                            terrain=getattr(make_planner, "terrain", None), profile=profile)
+                            terrain=getattr(make_planner, "terrain", None), profile=profile,
+                            grasp=getattr(make_planner, "grasp", None))
     warnings = setup_realtime() if realtime_os else []
     loop = FixedRateLoop(rate_hz, paced=paced, spin_s=cfg.loop.spin_s if spin_s is None else spin_s)
     telemetry = make_telemetry(controller=controller, loop=loop, **(telemetry_context or {})) \
@@ -295,6 +296,7 @@ def grip_summary(c: Controller) -> dict:
     g = c.grip
     if g is None:
         return {"grip_events": [], "grip_losses": [], "recoveries": [], "reflex_regrasps": {}, "holds_at_end": None,
+                "rerouted": [],
                 "moved_with_lost_foot_s": None, "hold_checks": None, "max_estimated_pull_n": None, "grip_noise_floor": None}
     wiring = c.holds
     outcomes = wiring.loss_outcomes
@@ -316,6 +318,7 @@ def grip_summary(c: Controller) -> dict:
         "reflex_regrasps": {limb: n for limb, n in zip(g.limbs, wiring.reflex.tries) if n},
         "holds_at_end": {limb: s.value for limb, s in status.items()},
         "moved_with_lost_foot_s": wiring.policy.moved_with_lost_foot_s,
+        "rerouted": list(wiring.rerouted),
         "hold_checks": hold_check_figures(wiring.check_log),
         "max_estimated_pull_n": c.max_estimated_pull_n,
         "grip_noise_floor": g.noise_floor_n(),

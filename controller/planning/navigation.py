@@ -369,6 +369,33 @@ class Navigator:
         return xy[near], window[ii[near], jj[near]].astype(float)
 
 
+def best_graspable_near(grasp: GraspCells, xy_m: np.ndarray, radius_m: float, avoid_m: float
+                        ) -> tuple[np.ndarray, float] | None:
+    """The graspable cell nearest ``xy_m`` within ``radius_m`` but farther than ``avoid_m`` from it (a
+    foot's new hold after the old one crumbled: not the same rock face), best score first among the
+    equally near; None when there is none."""
+    res = float(grasp.resolution_m)
+    x0, y0 = grasp.origin_m
+    nx, ny = grasp.scores.shape
+    i0 = max(0, int(math.floor((xy_m[0] - radius_m - x0) / res)))
+    i1 = min(nx, int(math.ceil((xy_m[0] + radius_m - x0) / res)) + 1)
+    j0 = max(0, int(math.floor((xy_m[1] - radius_m - y0) / res)))
+    j1 = min(ny, int(math.ceil((xy_m[1] + radius_m - y0) / res)) + 1)
+    if i0 >= i1 or j0 >= j1:
+        return None
+    window = np.asarray(grasp.scores[i0:i1, j0:j1])
+    ii, jj = np.nonzero(window >= grasp.threshold)
+    if len(ii) == 0:
+        return None
+    xy = np.column_stack([x0 + (ii + i0) * res, y0 + (jj + j0) * res])
+    d = np.linalg.norm(xy - np.asarray(xy_m, float)[None, :2], axis=1)
+    ok = (d <= radius_m) & (d > avoid_m)
+    if not ok.any():
+        return None
+    k = np.flatnonzero(ok)[np.lexsort((-window[ii[ok], jj[ok]], np.round(d[ok] / res)))[0]]
+    return xy[k], float(window[ii[k], jj[k]])
+
+
 def _with_choice(plan: StepPlan, choice: FootholdChoice) -> StepPlan:
     from dataclasses import replace
 

@@ -82,12 +82,13 @@ class Controller:
 
     def __init__(self, params: ControllerParams, worker: PlannerWorker | ProcessPlannerWorker, initial: StanceState,
                  stop: StopRequests | None = None, model: RobotModel | None = None, terrain=None,
-                 profile: StageProfile | None = None) -> None:
+                 profile: StageProfile | None = None, grasp=None) -> None:
         """``model`` re-fits base moves to the measured feet and drives grip awareness (the hold
         estimate, the guard, hold checks, recovery); None follows the plans as they are, blind to the
         grips. ``terrain`` (a :class:`controller.terrain.Terrain`) gives the surface normals the guard
         judges pulls against; None takes the base's z axis. ``profile`` times each stage of
-        :meth:`update` (``bench loop --profile``)."""
+        :meth:`update` (``bench loop --profile``). ``grasp`` (a graspability map) sends a lost foot to the
+        best graspable cell near its foothold (:class:`controller.runtime.grip_wiring.GripWiring`)."""
         self.p = params
         self.profile = profile
         self.model = model  # for re-fitting the base move to the measured feet; None: follow the plan as is
@@ -138,7 +139,7 @@ class Controller:
         # fills this controller's target arrays and gripper commands in place (they are never rebound)
         self.holds = GripWiring(params, model, terrain, self.machine, self.smoother, self._target,
                                 self._target_vel, self._target_acc, self._grippers_out, self._hold,
-                                initial.feet_world_m)
+                                initial.feet_world_m, grasp)
         self.grip = self.holds.grip  # the same objects as the wiring's (None without a model)
         self.recovery = self.holds.recovery
         self.foot = GraspFoot(params, model, self.grip)

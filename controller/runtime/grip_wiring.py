@@ -54,10 +54,15 @@ class GripWiring:
     def __init__(self, params: ControllerParams, model: RobotModel | None, terrain, machine: GaitStateMachine,
                  smoother: JointSmoother, target: np.ndarray, target_vel: np.ndarray, target_acc: np.ndarray,
                  grippers_out: list[GripperCommand], hold: Callable[[float, str], None],
-                 feet_world_m: np.ndarray) -> None:
+                 feet_world_m: np.ndarray, grasp=None) -> None:
+        """``grasp``: the terrain's graspability map (controller.ground.graspability.GraspMap): a lost
+        foot is brought back to the best graspable cell near its foothold, not onto the one it lost, and
+        one lost on a cell that cannot hold is not re-grasped in place; None: back to its foothold."""
         self.p = params
         self.model = model
         self.terrain = terrain
+        self.grasp = grasp
+        self.rerouted: list[dict] = []  # lost feet sent to another cell: limb, from, to, score
         self.machine = machine
         self.smoother = smoother
         self._target, self._target_vel, self._target_acc = target, target_vel, target_acc
@@ -310,7 +315,7 @@ class GripWiring:
             self._remembered[i] = feet[i]
             self.loss_outcomes.append("")
             if self.p.grip.reflex and state.grippers[i] is not GripperState.HOLDING \
-                    and not self.policy.recovery_refused(loss.limb, i):
+                    and not self.policy.recovery_refused(loss.limb, i) and self._holds_there(i):
                 self.policy.count_recovery(i)  # a re-grasp like any other: a foothold that crumbles each time ends
                 self.reflex.start(i, state.t_s)
         if not self.freeze:
@@ -433,8 +438,44 @@ class GripWiring:
         self._relax_holds(q)
         if not lost:
             return  # nothing to bring back: the regrasp check (if any) and then done
+        for i in lost:
+            self._reroute(i)
         self.recovery.start(t, lost, q, self.model.feet_in_base(q), held, self.anchors, self._remembered,
                             g.normals_base)
+
+    # a lost foot's new hold is at most this far from the one it lost, and farther than REROUTE_AVOID_M (another
+    # part of the rock), and no higher or lower than the recovery's lift: the way back is a short lifted path in
+    # the base frame, not a planned swing (a cell 4 cm off on a rock 2 cm higher: the palm hit the rock's side
+    # and pulled the three holds off at 0.9 N); a farther hold needs a step planned to it (not built)
+    REROUTE_RADIUS_M = 0.03
+    REROUTE_AVOID_M = 0.01
+
+    def _holds_there(self, i: int) -> bool:
+        """Whether foot ``i``'s foothold can hold by the graspability map (no map: it can)."""
+        if self.grasp is None:
+            return True
+        a = self.anchors[i]
+        return bool(self.grasp.score_at(float(a[0]), float(a[1])) >= self.grasp.threshold)
+
+    def _reroute(self, i: int) -> None:
+        """With a graspability map, lost foot ``i`` goes back to the best graspable cell near its foothold
+        (not onto the face that let go); its anchor (and so the recovery's target) moves there."""
+        if self.grasp is None or self.terrain is None:
+            return
+        from controller.planning.foothold import resting_height_m
+        from controller.planning.navigation import best_graspable_near
+
+        old = self.anchors[i].copy()
+        found = best_graspable_near(self.grasp, old[:2], self.REROUTE_RADIUS_M, self.REROUTE_AVOID_M)
+        if found is None:
+            return
+        xy, score = found
+        z = resting_height_m(self.terrain, float(xy[0]), float(xy[1]), self.model.palm_radius_m)
+        if abs(z - float(old[2])) > self.p.grip.recover_lift_m:
+            return
+        self.anchors[i] = (float(xy[0]), float(xy[1]), z)
+        self.rerouted.append({"limb": self.p.limbs[i], "from_m": [float(v) for v in old],
+                              "to_m": [float(v) for v in self.anchors[i]], "score": score})
 
     def _relax_holds(self, q: np.ndarray) -> None:
         """A foot grasped again: every foot that holds is held where it is (measured). On stiff holds the

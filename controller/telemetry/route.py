@@ -58,7 +58,19 @@ def base_path(plans: Sequence[Any]) -> np.ndarray:
     return pts[np.isfinite(pts).all(axis=1)]
 
 
-def log_route(rec: Any, terrain: HeightMap | None, goals: Sequence[Any], grasp: Any, plans: Sequence[Any]) -> None:
+def log_targets(rec: Any, targets: Sequence[Any]) -> None:
+    """Graspable targets (``GraspTarget``: xyz_m, score) as labelled points at ``world/graspability/targets``."""
+    import rerun as rr
+
+    if not targets:
+        return
+    xyz = np.array([t.xyz_m for t in targets], dtype=float)
+    rec.log("world/graspability/targets", rr.Points3D(xyz, colors=[[255, 255, 255]], radii=0.006,
+                                                      labels=[f"{t.score:.2f}" for t in targets]), static=True)
+
+
+def log_route(rec: Any, terrain: HeightMap | None, goals: Sequence[Any], grasp: Any, plans: Sequence[Any],
+              targets: Sequence[Any] = ()) -> None:
     """Log a planned route to the recording ``rec``: terrain, goals, graspability (a ``GraspMap``, its
     ``GraspCloud`` or None), every step's foothold and swing path, the base's path (static) and each
     step on the ``step`` timeline. ``plans``: the route's ``StepPlan``s in order (``GoalRoute.plans``)."""
@@ -72,6 +84,7 @@ def log_route(rec: Any, terrain: HeightMap | None, goals: Sequence[Any], grasp: 
     cloud = as_cloud(grasp)
     if cloud is not None:
         log_grasp(rec, cloud)
+    log_targets(rec, targets)
     threshold = cloud.threshold if cloud is not None else None
     plans = list(plans)
     if plans:
@@ -127,7 +140,7 @@ def log_route(rec: Any, terrain: HeightMap | None, goals: Sequence[Any], grasp: 
 
 
 def send_route(spec: Any, terrain: HeightMap | None, goals: Sequence[Any], grasp: Any, plans: Sequence[Any],
-               app_id: str = "astroclimb") -> Any:
+               app_id: str = "astroclimb", targets: Sequence[Any] = ()) -> Any:
     """Open the sink ``spec`` asks for (a ``SinkSpec``: save, connect or spawn), log the route with its
     layout, flush and finish; returns the ``SinkStatus`` (a sink that could not open: its warnings, nothing
     logged). serve and web are refused with a warning: nothing would serve once the command returns."""
@@ -146,7 +159,7 @@ def send_route(spec: Any, terrain: HeightMap | None, goals: Sequence[Any], grasp
         return status
     try:
         rec.send_blueprint(route_blueprint())
-        log_route(rec, terrain, goals, grasp, plans)
+        log_route(rec, terrain, goals, grasp, plans, targets)
         rec.flush(timeout_sec=10.0)
     except Exception as exc:
         status.warnings.append(f"rerun: logging the route failed ({type(exc).__name__}: {exc})")
@@ -159,8 +172,9 @@ def send_route(spec: Any, terrain: HeightMap | None, goals: Sequence[Any], grasp
 
 
 def save_route_rrd(path: Path | str, terrain: HeightMap | None, goals: Sequence[Any], grasp: Any,
-                   plans: Sequence[Any], app_id: str = "astroclimb") -> Any:
-    """Write the planned route to the .rrd file ``path`` (:func:`send_route` with ``--rerun save``)."""
+                   plans: Sequence[Any], app_id: str = "astroclimb", targets: Sequence[Any] = ()) -> Any:
+    """Write the planned route to the .rrd file ``path`` (:func:`send_route` with ``--rerun save``); with no
+    plans, a map: its graspable cells and ``targets``."""
     from controller.telemetry.sinks import SinkSpec
 
-    return send_route(SinkSpec("save", path=Path(path)), terrain, goals, grasp, plans, app_id)
+    return send_route(SinkSpec("save", path=Path(path)), terrain, goals, grasp, plans, app_id, targets)

@@ -42,3 +42,40 @@ def test_a_spawn_on_ground_it_cannot_stand_on_starts_nearby_and_says_where():
         assert "started" in spawn.search_note and spawn.base_pos_m[:2].tolist() != [0.0, 0.0]
     finally:
         setup.backend.close()
+
+
+GRASPABLE = str(__import__("pathlib").Path(__file__).resolve().parents[2] / "controller" / "configs"
+                / "hubrobo_graspable.toml")
+
+
+@pytest.mark.slow
+def test_in_the_graspable_world_the_goal_is_reached_on_graspable_footholds_only(capsys):
+    code = main(["sim", "--config", GRASPABLE, "--goal", "0.15,0.1", "--quiet", "--json"])
+    r = json.loads(capsys.readouterr().out)
+    assert code == 0 and r["goal"]["reached"], r["goal"]["why_not"]
+    assert r["detachments"] == []
+    assert r["footholds"] and all(f["graspability"] >= 0.9 for f in r["footholds"])
+
+
+@pytest.mark.slow
+def test_in_the_graspable_world_the_fixed_stride_loses_the_foot_that_lands_where_nothing_holds(capsys):
+    main(["sim", "--config", GRASPABLE, "--cycles", "1", "--quiet", "--json"])
+    r = json.loads(capsys.readouterr().out)
+    weak = [d for d in r["detachments"] if d["limit_n"] < r["holding_force_n"]]
+    assert weak, r["detachments"]  # broken below the full force: the cell could not hold
+    assert r["final_phase"] != "done" or r["grip_losses"]
+
+
+@pytest.mark.slow
+def test_a_scan_and_the_height_map_it_was_taken_of_walk_to_the_goal_alike(tmp_path, capsys):
+    scan = tmp_path / "ground.pcd"
+    assert main(["terrain", str(scan), "--synthesize", "--hurst", "0.5", "--json"]) == 0
+    capsys.readouterr()
+    walks = {}
+    for name, path in (("scan", scan), ("map", tmp_path / "ground.pcd.truth.npy")):
+        main(["sim", "--terrain", str(path), "--goal", "0.15,0.1", "--quiet", "--json"])
+        walks[name] = json.loads(capsys.readouterr().out)
+    s, m = walks["scan"]["goal"], walks["map"]["goal"]
+    assert s["reached"] and m["reached"]
+    assert abs(s["error_m"] - m["error_m"]) <= 0.005 and abs(s["steps"] - m["steps"]) <= 1
+    assert walks["scan"]["terrain"]["provenance"]["format"] == "pcd-binary_compressed"

@@ -160,3 +160,25 @@ def test_the_heading_that_fits_the_feet_is_the_rotation_of_the_nominal_offsets()
         c, s = math.cos(yaw), math.sin(yaw)
         feet = nominal @ np.array([[c, -s], [s, c]]).T + [0.5, -0.2]
         assert wrap_rad(feet_yaw_rad(feet, nominal) - yaw) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_lost_foot_is_sent_to_the_best_graspable_cell_near_its_hold_but_not_onto_it():
+    from controller.planning.navigation import best_graspable_near
+
+    grasp = Cells([(0.0, 0.0), (0.02, 0.0), (0.05, 0.0)])
+    xy, score = best_graspable_near(grasp, np.array([0.0, 0.0]), 0.03, 0.01)
+    np.testing.assert_allclose(xy, [0.02, 0.0], atol=1e-9)  # not the cell it lost, not beyond 3 cm
+    assert best_graspable_near(grasp, np.array([0.3, 0.3]), 0.03, 0.01) is None
+
+
+def test_where_holds_are_sparser_than_the_stride_the_longest_stride_toward_the_goal_is_taken(world):
+    """The only hold is past the foot's target (it would land no nearer its target than it stands): ClimbLab's
+    rule takes it, as the cell of longest stride toward the goal within reach."""
+    cfg, model, planner, start = world
+    feet = start.feet_world_m
+    cells = [(feet[0][0] + 0.10, feet[0][1])]  # lf's target is 0.05 ahead; this is 0.10 ahead
+    nav = navigator_for(model, nav_params(cfg, Goal(0.5, 0.0), max_stride_m=0.12), Cells(cells))
+    plan = nav.plan_step(planner.plan, start, 0)
+    assert plan.limb == "lf"
+    np.testing.assert_allclose(plan.foothold_world_m[:2], cells[0], atol=1e-9)
+    assert plan.choice.gain_m == pytest.approx(0.10, abs=1e-9)  # progress toward the goal
