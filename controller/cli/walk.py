@@ -155,7 +155,7 @@ def run_walk(cfg: Config, backend: Backend, initial: StanceState, make_planner: 
     worker.start()
     controller = Controller(params, worker, initial, stop, model=model,
                             terrain=getattr(make_planner, "terrain", None), profile=profile,
-                            grasp=getattr(make_planner, "grasp", None))
+                            grasp=getattr(make_planner, "grasp", None), grasp_floor=cfg.grasp.floor_score)
     warnings = setup_realtime() if realtime_os else []
     loop = FixedRateLoop(rate_hz, paced=paced, spin_s=cfg.loop.spin_s if spin_s is None else spin_s)
     telemetry = make_telemetry(controller=controller, loop=loop, **(telemetry_context or {})) \

@@ -82,7 +82,7 @@ class Controller:
 
     def __init__(self, params: ControllerParams, worker: PlannerWorker | ProcessPlannerWorker, initial: StanceState,
                  stop: StopRequests | None = None, model: RobotModel | None = None, terrain=None,
-                 profile: StageProfile | None = None, grasp=None) -> None:
+                 profile: StageProfile | None = None, grasp=None, grasp_floor: float = 0.5) -> None:
         """``model`` re-fits base moves to the measured feet and drives grip awareness (the hold
         estimate, the guard, hold checks, recovery); None follows the plans as they are, blind to the
         grips. ``terrain`` (a :class:`controller.terrain.Terrain`) gives the surface normals the guard
@@ -139,7 +139,7 @@ class Controller:
         # fills this controller's target arrays and gripper commands in place (they are never rebound)
         self.holds = GripWiring(params, model, terrain, self.machine, self.smoother, self._target,
                                 self._target_vel, self._target_acc, self._grippers_out, self._hold,
-                                initial.feet_world_m, grasp)
+                                initial.feet_world_m, grasp, grasp_floor)
         self.grip = self.holds.grip  # the same objects as the wiring's (None without a model)
         self.recovery = self.holds.recovery
         self.foot = GraspFoot(params, model, self.grip)

@@ -164,6 +164,9 @@ class HoldEstimator:
         self.max_surplus_n = 0.0  # the largest measured-minus-predicted pull this cycle
         f = params.holding_force_n
         self._thresholds = (params.warn_fraction * f, params.slow_fraction * f, params.stop_fraction * f)
+        # each foothold's own share of the holding force (a graspability map's holding model; 1: the full
+        # force): the guard grades a foot's pull against its own limit
+        self.limit_scale = np.ones(n)
         grip_kernel.warm_up()  # the kernel loads now, not in the loop's first cycle (~40 ms from the cache)
 
     # ------------------------------------------------------------------ roles
@@ -226,7 +229,7 @@ class HoldEstimator:
             load = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
             if not math.isfinite(load):
                 continue  # no estimate this cycle (singular limb, bad effort): no evidence either way
-            pull = pulls[i]
+            pull = pulls[i] / self.limit_scale[i]  # as a foothold of the full force would feel it
             if pull > worst:
                 worst, worst_i = pull, i
             if self.checking:

@@ -54,14 +54,17 @@ class GripWiring:
     def __init__(self, params: ControllerParams, model: RobotModel | None, terrain, machine: GaitStateMachine,
                  smoother: JointSmoother, target: np.ndarray, target_vel: np.ndarray, target_acc: np.ndarray,
                  grippers_out: list[GripperCommand], hold: Callable[[float, str], None],
-                 feet_world_m: np.ndarray, grasp=None) -> None:
+                 feet_world_m: np.ndarray, grasp=None, grasp_floor: float = 0.5) -> None:
         """``grasp``: the terrain's graspability map (controller.ground.graspability.GraspMap): a lost
         foot is brought back to the best graspable cell near its foothold, not onto the one it lost, and
-        one lost on a cell that cannot hold is not re-grasped in place; None: back to its foothold."""
+        one lost on a cell that cannot hold is not re-grasped in place, and the guard grades each foot's pull
+        against its foothold's own limit (the holding model: full at the map's threshold, nothing at
+        ``grasp_floor``); None: back to its foothold, every hold the full force."""
         self.p = params
         self.model = model
         self.terrain = terrain
         self.grasp = grasp
+        self.grasp_floor = grasp_floor
         self.rerouted: list[dict] = []  # lost feet sent to another cell: limb, from, to, score
         self.machine = machine
         self.smoother = smoother
@@ -368,6 +371,7 @@ class GripWiring:
             g.support(li, True, t, "grasped")
             if plan is not None:
                 self.anchors[li] = plan.foothold_world_m
+                self._limit_from_map(li)
         if new is Phase.CATCH:  # too few holds: every lost foot re-grasps in place, again and again
             if self.recovery.active:
                 self.recovery.stop()  # no planned way back on fewer holds: planned again once enough hold
@@ -450,6 +454,17 @@ class GripWiring:
     REROUTE_RADIUS_M = 0.03
     REROUTE_AVOID_M = 0.01
 
+    def _limit_from_map(self, i: int) -> None:
+        """Foot ``i``'s foothold's share of the holding force by the graspability map (the guard's limit for
+        it), once the foot grasps a foothold the walk chose; the holds the robot started on are trusted in
+        full (they are what it stood on when the walk began, confirmed by the hold checks)."""
+        if self.grasp is None or self.grip is None:
+            return
+        thr, floor = float(self.grasp.threshold), float(self.grasp_floor)
+        a = self.anchors[i]
+        score = float(self.grasp.score_at(float(a[0]), float(a[1])))
+        self.grip.limit_scale[i] = min(1.0, max(0.05, (score - floor) / max(thr - floor, 1e-9)))
+
     def _holds_there(self, i: int) -> bool:
         """Whether foot ``i``'s foothold can hold by the graspability map (no map: it can)."""
         if self.grasp is None:
@@ -474,6 +489,7 @@ class GripWiring:
         if abs(z - float(old[2])) > self.p.grip.recover_lift_m:
             return
         self.anchors[i] = (float(xy[0]), float(xy[1]), z)
+        self._limit_from_map(i)
         self.rerouted.append({"limb": self.p.limbs[i], "from_m": [float(v) for v in old],
                               "to_m": [float(v) for v in self.anchors[i]], "score": score})
 
