@@ -4,7 +4,9 @@ A grid point is everything that decides a walk: the planner, the terrain (seed, 
 cycles, the control rate (None: the config's), the config keys set on top of the base file
 (``--set KEY=V1,V2``; ``--time-scale`` is ``gait.time_scale``), and the faults injected into it
 (``--faults``: :mod:`controller.cli.campaign.faults`; the point holds the faults themselves, random ones
-drawn from a seed of the terrain seed). The walk's only random inputs are the terrain (its seed is the
+drawn from a seed of the terrain seed), and, when given, the goal (a walk to it of at most ``max_steps``
+steps instead of ``cycles``), the start, or the terrain file (instead of seed, Hurst and sigma):
+:mod:`controller.cli.campaign.goals`. The walk's only random inputs are the terrain (its seed is the
 point's) and the IMU noise, which :mod:`controller.cli.sim_setup` seeds with the terrain seed, and the
 planner runs deterministically in lockstep: so a point is a walk, and the ``astroclimb sim`` command
 stored with its row (with its ``--fault`` flags) walks it again, alone, with the same result.
@@ -31,6 +33,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from controller.cli.campaign.faults import NO_FAULT, FaultChoice, check_choices, point_faults, walk_span_s
+from controller.cli.campaign.goals import TerrainFile, check_goals_on_extent, point_keys, waypoints
 from controller.config import Config, config_from_table, load_config
 from controller.errors import ConfigError
 
@@ -280,8 +283,19 @@ class WalkJob:
     def sim_flags(self) -> list[str]:
         """The `astroclimb sim` flags of this walk (without --config)."""
         p = self.point
-        argv = ["--planner", p["planner"], "--terrain-seed", str(p["terrain_seed"]), "--sigma", repr(p["sigma_m"]),
-                "--hurst", repr(p["hurst"]), "--cycles", str(p["cycles"])]
+        argv = ["--planner", p["planner"]]
+        if p.get("terrain_file") is not None:
+            argv += ["--terrain", p["terrain_file"]]
+        else:
+            argv += ["--terrain-seed", str(p["terrain_seed"]), "--sigma", repr(p["sigma_m"]),
+                     "--hurst", repr(p["hurst"])]
+        if p.get("cycles") is not None:
+            argv += ["--cycles", str(p["cycles"])]
+        if p.get("goal") is not None:
+            # --goal=VALUE: a value may start with a minus sign, which argparse would take for a flag
+            argv += [f"--goal={w}" for w in waypoints(p["goal"])] + ["--max-steps", str(p["max_steps"])]
+        if p.get("start") is not None:
+            argv.append(f"--start={p['start']}")
         if p.get("rate_hz") is not None:
             argv += ["--rate", repr(p["rate_hz"])]
         for fault in p.get("faults") or ():
@@ -303,8 +317,13 @@ class WalkJob:
             drawn = p.get("faults") or []
             faults = f" faults {p['fault_set']}" + (f" ({'+'.join(drawn) or 'none drawn'})"
                                                     if p.get("fault_seed") is not None else "")
-        return (f"{p['planner']} seed {p['terrain_seed']} Hurst {p['hurst']:.2f} sigma {p['sigma_m'] * 1000:.0f} mm"
-                f"{sets}{faults}")
+        if p.get("terrain_file") is not None:
+            where = f"terrain {Path(p['terrain_file']).name}"
+        else:
+            where = f"seed {p['terrain_seed']} Hurst {p['hurst']:.2f} sigma {p['sigma_m'] * 1000:.0f} mm"
+        goal = f" goal {p['goal']}" if p.get("goal") is not None else ""
+        start = f" from {p['start']}" if p.get("start") is not None else ""
+        return f"{p['planner']} {where}{goal}{start}{sets}{faults}"
 
 
 def _plain_value(v: Any) -> str:
@@ -335,17 +354,31 @@ class Grid:
                     v.path.write_text(v.toml)
 
 
+def _fractal_extent_m(cfg: Config) -> tuple[float, float, float, float]:
+    """The extent of the fractal terrain ``cfg`` generates (every seed, Hurst and sigma alike)."""
+    from sim.fractal import fractal_heightmap
+
+    t = cfg.sim.terrain  # (sigma 0: a flat map of the same grid, generated at once; rocks move no edge)
+    flat = fractal_heightmap(size_m=t.size_m, resolution_m=t.resolution_m, sigma_m=0.0, hurst=t.hurst, seed=t.seed)
+    return tuple(float(v) for v in flat.extent_m)
+
+
 def build_grid(*, config: Path, planners: Sequence[str], seeds: Sequence[int | None],
                hursts: Sequence[float | None], sigmas: Sequence[float | None],
                sets: Mapping[str, Sequence[Any]], cycles: int, rate_hz: float | None, out: Path,
-               order: str = "seed", faults: Sequence[FaultChoice] = (NO_FAULT,)) -> Grid:
-    """Every planner x seed x Hurst x sigma x set-key x fault combination; a None axis value takes the
-    config's.
+               order: str = "seed", faults: Sequence[FaultChoice] = (NO_FAULT,),
+               goals: Sequence[str | None] = (None,), max_steps: int = 80, start: str | None = None,
+               terrain_files: Sequence[TerrainFile] = ()) -> Grid:
+    """Every planner x terrain x set-key x fault x goal combination; a terrain is a seed x Hurst x sigma
+    of the config's fractal (a None axis value takes the config's) or, when ``terrain_files`` are given,
+    each file (seeds, Hursts and sigmas are then not used: :mod:`.goals`).
 
-    ``faults``: the ``--faults`` axis (:mod:`.faults`); a random choice draws its faults per terrain seed,
-    within each variant's walk span, the same for every planner. ``order="seed"``: seed by seed (a
-    campaign); ``"hurst"``: Hurst, then seed, planners innermost (compare's order: each terrain's two walks
-    side by side)."""
+    ``faults``: the ``--faults`` axis (:mod:`.faults`); a random choice draws its faults per terrain seed
+    (a file's: from its sha256), within each variant's walk span (a walk to a goal: ``max_steps`` steps),
+    the same for every planner. ``goals``: canonical goal values (:func:`.goals.parse_goal_axis`; None: the
+    periodic gait of ``cycles`` cycles), each checked to lie on every terrain's map before anything walks.
+    ``order="seed"``: seed by seed (a campaign); ``"hurst"``: Hurst, then seed, planners innermost
+    (compare's order: each terrain's two walks side by side); goals just outside the planners."""
     base_cfg = load_config(config)
     base_table = config_table(base_cfg)
     t = base_cfg.sim.terrain
@@ -357,28 +390,57 @@ def build_grid(*, config: Path, planners: Sequence[str], seeds: Sequence[int | N
     variants = [make_variant(config, base_cfg, base_table, list(zip(keys, combo)), out / "configs")
                 for combo in combos]
     choices = list(faults) or [NO_FAULT]
-    check_choices(choices, cycles)
+    goals = list(goals) or [None]
+    to_goal = any(g is not None for g in goals)
+    if not to_goal:
+        check_choices(choices, cycles)
+    else:
+        for variant in variants:  # a goal off a map is one error now, not an error row per walk
+            st = variant.config.stance
+            maps = [(f.extent_m, f"--terrain {f.path}") for f in terrain_files if f.extent_m is not None] \
+                if terrain_files else [(_fractal_extent_m(variant.config), "the config's fractal terrain")]
+            for goal in goals:
+                for extent, where in maps:
+                    if goal is not None:
+                        check_goals_on_extent(goal, extent, st.foot_x_m, st.foot_y_m, where)
     jobs: list[WalkJob] = []
 
-    def add(seed: int, hurst: float, sigma: float, variant: Variant, choice: FaultChoice, planner: str) -> None:
-        point = {"planner": planner, "terrain_seed": int(seed), "hurst": float(hurst), "sigma_m": float(sigma),
-                 "cycles": int(cycles), "rate_hz": None if rate_hz is None else float(rate_hz),
-                 "sets": dict(variant.sets)}
-        point.update(point_faults(choice, int(seed), walk_span_s(variant.config.gait, cycles)))
+    def add(terrain: tuple, variant: Variant, choice: FaultChoice, goal: str | None, planner: str) -> None:
+        if isinstance(terrain[0], TerrainFile):
+            file = terrain[0]
+            point = {"planner": planner, "terrain_seed": None, "hurst": None, "sigma_m": None}
+            fault_base = file.fault_seed_base
+        else:
+            file = None
+            seed, hurst, sigma = terrain
+            point = {"planner": planner, "terrain_seed": int(seed), "hurst": float(hurst), "sigma_m": float(sigma)}
+            fault_base = int(seed)
+        point.update({"cycles": None if goal is not None else int(cycles),
+                      "rate_hz": None if rate_hz is None else float(rate_hz), "sets": dict(variant.sets)})
+        point.update(point_keys(goal, max_steps, start, file))
+        # a walk to a goal may take up to max_steps steps (4 a cycle): random faults fall within them
+        span = walk_span_s(variant.config.gait, cycles) if goal is None else \
+            walk_span_s(variant.config.gait, 1) / 4 * max_steps
+        point.update(point_faults(choice, fault_base, span))
         jobs.append(WalkJob(index=len(jobs), point=point, point_key=point_key(point),
                             config_hash=variant.config_hash, config_table=variant.table,
                             config_path=str(variant.path.resolve())))
 
-    if order == "seed":
-        for seed, hurst, sigma, variant, choice, planner in itertools.product(seeds, hursts, sigmas, variants,
-                                                                              choices, planners):
-            add(seed, hurst, sigma, variant, choice, planner)
+    if terrain_files:
+        terrains = [(f,) for f in terrain_files]
+    elif order == "seed":
+        terrains = list(itertools.product(seeds, hursts, sigmas))
     elif order == "hurst":
-        for hurst, seed, sigma, variant, choice, planner in itertools.product(hursts, seeds, sigmas, variants,
-                                                                              choices, planners):
-            add(seed, hurst, sigma, variant, choice, planner)
+        terrains = [(seed, hurst, sigma) for hurst, seed, sigma in itertools.product(hursts, seeds, sigmas)]
     else:
         raise ValueError(order)
-    axes = {"planners": list(planners), "seeds": seeds, "hurst": hursts, "sigma_m": sigmas,
-            **{k: list(v) for k, v in sets.items()}, "faults": [c.label for c in choices]}
+    for terrain, variant, choice, goal, planner in itertools.product(terrains, variants, choices, goals, planners):
+        add(terrain, variant, choice, goal, planner)
+    if terrain_files:
+        axes: dict[str, list[Any]] = {"planners": list(planners), "terrain_files": [f.path for f in terrain_files]}
+    else:
+        axes = {"planners": list(planners), "seeds": seeds, "hurst": hursts, "sigma_m": sigmas}
+    axes.update({**{k: list(v) for k, v in sets.items()}, "faults": [c.label for c in choices]})
+    if to_goal:
+        axes["goals"] = list(goals)
     return Grid(jobs, variants, config, axes)

@@ -63,6 +63,9 @@ class Progress:
             what = (f"{row.get('ending') or row.get('final_phase')}, {row['steps_completed']}/{row['steps_requested']} "
                     f"steps, {row['detachments']} detachment(s)" + (", adrift" if row.get("adrift") else "")
                     + (f", {row['false_losses']} false loss(es)" if row.get("false_losses") else "")
+                    + ("" if row.get("reached") is None else
+                       f", goal {'reached' if row['reached'] else 'NOT reached'}"
+                       + ("" if row.get("goal_error_m") is None else f" ({row['goal_error_m'] * 1000:.1f} mm)"))
                     + f", {row['wall_s']:.0f} s")
         else:
             what = f"{row['status'].upper()}: {row.get('error')}"

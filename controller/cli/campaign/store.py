@@ -18,7 +18,10 @@ How each walk ended (:func:`walk_ending`), as columns: ``ending`` (one name for 
 ``held``, another final phase, or ``error`` for a walk that raised or was lost), ``recovered``, the
 grip losses and false losses, recoveries, ``holding_at_end``, ``moved_with_lost_foot_s``; and its
 faults (``fault_set``, ``faults``, ``fault_seed``: :mod:`.faults`) and the Ray node that walked it.
-These columns came after the first files of this schema were written: such a file gains them when it
+A walk to a goal (:func:`goal_columns`, :mod:`.goals`): ``goal`` (its canonical text, waypoints joined by
+``;``), ``reached`` (1/0: the world's truth judges), ``goal_error_m``, ``goal_steps``, ``goal_time_s`` and
+``path_length_m``; a walk on a terrain file: ``terrain_file`` and ``terrain_sha256`` (of the bytes the walk
+read). These columns came after the first files of this schema were written: such a file gains them when it
 is opened (its old rows keep NULL there) rather than being refused.
 """
 
@@ -50,12 +53,14 @@ _WALK_COLUMNS: tuple[tuple[str, str], ...] = (
     ("finished_at", "TEXT"), ("worker_code_version", "TEXT"), ("git_describe", "TEXT"),
     ("config_path", "TEXT"), ("sim_command", "TEXT"), ("summary", "TEXT"),
 )
-# added to schema version 1 later (the fault axis, how a walk ended): a file without them gains them on open
+# added to schema version 1 later (the fault axis, how a walk ended, goals and terrain files): a file without them gains them on open
 _ADDED_WALK_COLUMNS: tuple[tuple[str, str], ...] = (
     ("fault_set", "TEXT"), ("faults", "TEXT"), ("fault_seed", "INTEGER"),
     ("ending", "TEXT"), ("recovered", "INTEGER"), ("holding_at_end", "INTEGER"), ("grip_losses", "INTEGER"),
     ("false_losses", "INTEGER"), ("recoveries", "INTEGER"), ("recoveries_failed", "INTEGER"),
     ("moved_with_lost_foot_s", "REAL"), ("node_id", "TEXT"),
+    ("goal", "TEXT"), ("reached", "INTEGER"), ("goal_error_m", "REAL"), ("goal_steps", "INTEGER"),
+    ("goal_time_s", "REAL"), ("path_length_m", "REAL"), ("terrain_file", "TEXT"), ("terrain_sha256", "TEXT"),
 )
 # a walk's ending: these two by name, any other final phase as itself (fault, estop, ...)
 ENDING_OF_PHASE = {"done": "done", "hold": "held"}
@@ -117,6 +122,30 @@ def walk_ending(status: str, summary: Mapping[str, Any] | None) -> dict[str, Any
             "recoveries_failed": None if recoveries is None else sum(1 for r in recoveries if not r.get("ok")),
             "moved_with_lost_foot_s": float(moved) if isinstance(moved, (int, float)) and not isinstance(moved, bool)
             else None}
+
+
+def goal_columns(point: Mapping[str, Any], summary: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A walk's goal and terrain-file columns, from its grid point and `sim` summary.
+
+    ``goal``: the point's goal (else the summary's ``goal.target`` as the same canonical text); the figures
+    from the summary's ``goal`` block (None without one: a walk that raised, or no goal). ``terrain_file``
+    and ``terrain_sha256``: the summary's ``terrain.provenance`` (what the walk read), else the point's."""
+    from controller.cli.campaign.goals import finite, goal_label
+
+    s = summary if isinstance(summary, Mapping) else {}
+    g = s.get("goal") if isinstance(s.get("goal"), Mapping) else None
+    terrain = s.get("terrain") if isinstance(s.get("terrain"), Mapping) else {}
+    prov = terrain.get("provenance") if terrain.get("source") == "file" and isinstance(terrain.get("provenance"),
+                                                                                       Mapping) else {}
+    steps = None if g is None else g.get("steps")
+    return {"goal": point.get("goal") or (goal_label(g.get("target")) if g is not None else None),
+            "reached": None if g is None or "reached" not in g else int(bool(g["reached"])),
+            "goal_error_m": None if g is None else finite(g.get("error_m")),
+            "goal_steps": int(steps) if isinstance(steps, (int, float)) and not isinstance(steps, bool) else None,
+            "goal_time_s": None if g is None else finite(g.get("time_s")),
+            "path_length_m": None if g is None else finite(g.get("path_length_m")),
+            "terrain_file": point.get("terrain_file") or prov.get("path"),
+            "terrain_sha256": prov.get("sha256") or point.get("terrain_sha256")}
 
 
 class Store:
@@ -247,8 +276,8 @@ class Store:
         row: dict[str, Any] = {
             "point_key": job.point_key, "config_hash": job.config_hash, "code_version": code_version,
             "status": outcome["status"], "campaign_id": campaign_id,
-            "planner": p["planner"], "terrain_seed": p["terrain_seed"], "hurst": p["hurst"], "sigma_m": p["sigma_m"],
-            "cycles": p["cycles"], "rate_hz": p.get("rate_hz"), "sets": json.dumps(p.get("sets") or {}),
+            "planner": p["planner"], "terrain_seed": p.get("terrain_seed"), "hurst": p.get("hurst"),
+            "sigma_m": p.get("sigma_m"), "cycles": p.get("cycles"), "rate_hz": p.get("rate_hz"), "sets": json.dumps(p.get("sets") or {}),
             "error": outcome.get("error"), "traceback": outcome.get("traceback"), "attempts": outcome.get("attempts"),
             "steps_completed": s.get("steps_completed"), "steps_requested": s.get("steps_requested"),
             "detachments": len(s["detachments"]) if "detachments" in s else None,
@@ -265,6 +294,7 @@ class Store:
             "fault_set": p.get("fault_set") or "none",
             "faults": json.dumps(list(p.get("faults") or [])), "fault_seed": p.get("fault_seed"),
             **walk_ending(outcome["status"], outcome.get("summary")), "node_id": outcome.get("node_id"),
+            **goal_columns(p, outcome.get("summary")),
         }
         names = ", ".join(row)
         cur = self._sql(f"INSERT INTO walks ({names}) VALUES ({', '.join('?' * len(row))})", row.values())
