@@ -2,7 +2,10 @@
 
 The grid is planners x terrain seeds x Hurst x sigma x gait time scale x any config key x faults
 (:mod:`controller.cli.campaign.grid`; the fault axis, none, given or random faults per walk:
-:mod:`controller.cli.campaign.faults`). By default ``ray.init()`` starts a local Ray on this machine's
+:mod:`controller.cli.campaign.faults`), and, when given, goals (``--goal``, repeated: each a value of the
+axis, a route ``X1,Y1;X2,Y2`` one value; ``--max-steps``, ``--start``) and terrain files (``--terrain``,
+repeated, instead of the fractal's seeds x Hurst x sigma): :mod:`controller.cli.campaign.goals`. The
+report then gives the rate of goals reached per planner and per axis value. By default ``ray.init()`` starts a local Ray on this machine's
 cores; ``--address auto``, ``--address HOST:PORT`` (a ``ray start --head`` head) or ``--address
 ray://HOST:10001`` uses a running cluster (docs/campaigns.md). Each row says how its walk ended (done,
 held, another phase, error; recovered, adrift, grip and false losses). Rows go to
@@ -29,6 +32,7 @@ DEFAULT_OUT = Path("campaign-results")
 
 def register(sub: argparse._SubParsersAction) -> None:
     from controller.cli.campaign.faults import HELP as FAULTS_HELP
+    from controller.cli.campaign.goals import add_goal_axis_args
 
     p = sub.add_parser("campaign", help="a grid of walks (planners x seeds x Hurst x sigma x config keys x faults) "
                                         "on Ray: every walk's row saved as it finishes, resumable, and a report")
@@ -50,7 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a config key and its values, e.g. ramp.swing_clearance_m=0,0.005 (repeatable: every "
                         "combination is walked); checked by the config loader")
     p.add_argument("--faults", default=None, metavar="F1,F2", help=FAULTS_HELP)
-    p.add_argument("--cycles", type=int, default=1, help="gait cycles per walk (4 steps each; default 1)")
+    add_goal_axis_args(p)
+    p.add_argument("--cycles", type=int, default=1,
+                   help="gait cycles per walk (4 steps each; default 1); a walk to a --goal takes --max-steps")
     p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the config's)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT,
                    help=f"folder of the results file and the report (default {DEFAULT_OUT}/)")
@@ -112,12 +118,19 @@ def plan(args: argparse.Namespace):
     if scales is not None:
         sets[TIME_SCALE_KEY] = scales
     faults = parse_fault_axis(getattr(args, "faults", None))
+    from controller.config import load_config
+
+    from controller.cli.campaign.goals import goal_axes
+
+    axes = goal_axes(args, load_config(args.config).sim.terrain.resolution_m, **{
+        "--seeds": args.seeds, "--hurst": args.hurst, "--sigma": args.sigma})
     return build_grid(config=args.config, planners=planners, seeds=seeds, hursts=hursts, sigmas=sigmas, sets=sets,
-                      cycles=args.cycles, rate_hz=args.rate, out=args.out, order="seed", faults=faults)
+                      cycles=args.cycles, rate_hz=args.rate, out=args.out, order="seed", faults=faults, **axes)
 
 
 def _document(rows: list[dict[str, Any]], files: Any, results: Path, **extra: Any) -> dict[str, Any]:
-    from controller.cli.campaign.report import ending_rates, false_losses_fault_free, rates, throughput, variant_axes
+    from controller.cli.campaign.report import (ending_rates, false_losses_fault_free, goal_rates, rates, throughput,
+                                                variant_axes)
 
     doc: dict[str, Any] = dict(extra)
     doc.update({"failed": sum(1 for r in rows if r["status"] != "ok"), "results": str(results),
@@ -126,6 +139,9 @@ def _document(rows: list[dict[str, Any]], files: Any, results: Path, **extra: An
         doc["rates_by_variant"] = rates(rows, by="variant")
     doc["endings"] = ending_rates(rows)
     doc["false_losses_fault_free"] = false_losses_fault_free(rows)
+    goals = goal_rates(rows)
+    if goals:  # walks without a goal report as before
+        doc["goals"] = goals
     doc.update(throughput(rows))
     doc.update({"report_md": str(files.report_md), "figures": [str(f) for f in files.figures]})
     return doc
@@ -284,10 +300,11 @@ def human(d: dict[str, Any]) -> str:
                  + ("; INTERRUPTED: run again with --resume to go on" if d.get("interrupted") else "")]
     for planner, per in (d.get("rates_by_variant") or d["rates"]).items():
         for h, c in per.items():
+            where = f"Hurst {h}" if h.replace(".", "", 1).isdigit() else f"terrain {h}"
             if not c["walks"]:  # every walk of the point failed: there is no rate
-                lines.append(f"  {planner:8s} Hurst {h}:    0 walks ran to a summary, {c['failed']} failed")
+                lines.append(f"  {planner:8s} {where}:    0 walks ran to a summary, {c['failed']} failed")
                 continue
-            lines.append(f"  {planner:8s} Hurst {h}: {c['walks']:4d} walks, detached {c['detachment_rate'] * 100:5.1f} % "
+            lines.append(f"  {planner:8s} {where}: {c['walks']:4d} walks, detached {c['detachment_rate'] * 100:5.1f} % "
                          f"(95 % CI {c['ci_low'] * 100:.1f}-{c['ci_high'] * 100:.1f} %), adrift "
                          f"{c['adrift_rate'] * 100:.1f} %" + (f", {c['failed']} failed" if c["failed"] else ""))
     for planner, per in (d.get("endings") or {}).items():
@@ -301,6 +318,9 @@ def human(d: dict[str, Any]) -> str:
                          f"{c['held_rate'] * 100:.0f} %, adrift {c['adrift_rate'] * 100:.0f} %, error "
                          f"{c['error_rate'] * 100:.0f} %" + (f", other {c['other']}" if c["other"] else "") + rec
                          + f", {c['false_losses']} false loss(es)")
+    from controller.cli.campaign.report import goal_human_lines
+
+    lines += goal_human_lines(d.get("goals") or {})
     if d.get("walks_per_cpu_hour"):
         lines.append(f"  {d['walks_per_cpu_hour']:.0f} walks per CPU-hour (median {d['cpu_s_per_walk_median']:.1f} "
                      f"CPU s, {d['wall_s_per_walk_median']:.1f} s wall per walk)")

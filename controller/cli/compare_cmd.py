@@ -13,6 +13,12 @@ nothing extra runs on the loop. The report itself is :mod:`controller.report`.
 one value per key (a grid of values is a campaign's), parsed by the campaign's own parser and checked by
 the config loader; the walks' setup file is written as ``OUT/configs/<hash>.toml`` (extending the base
 file), which each row's ``sim`` command reads.
+
+``--goal G`` (repeatable: each one more walk per terrain and planner; a route ``X1,Y1;X2,Y2`` is one),
+``--max-steps``, ``--start`` and ``--terrain FILE`` (repeatable, instead of the fractal's seeds and Hurst)
+are the campaign's axes (:mod:`controller.cli.campaign.goals`). With a goal, the report (``report.md``,
+``summary.json``'s ``goals``) also gives each planner's rate of goals reached with its 95 % Wilson interval,
+per goal and per terrain, and a table of the walks to a goal (:func:`add_goal_report`).
 """
 from __future__ import annotations
 
@@ -60,6 +66,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--time-scale", type=float, default=None, metavar="S",
                    help="the gait's time scale for both planners' walks: the config's [gait] time_scale (1: the "
                         "paper's pace, 2: twice as fast; default: the config's)")
+    from controller.cli.campaign.goals import add_goal_axis_args
+
+    add_goal_axis_args(p)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"report folder (default {DEFAULT_OUT}/)")
     p.add_argument("--rrd", action="store_true",
                    help="also save the first terrain's two Rerun recordings (OUT/<planner>.rrd)")
@@ -126,16 +135,33 @@ def plan_jobs(args: argparse.Namespace, out: Path) -> ComparePlan:
     sets = parse_config_sets(args.sets, args.time_scale)
     grid = build_grid(config=args.config, planners=PLANNERS, seeds=parse_seeds(args.seeds),
                       hursts=parse_hurst(args.hurst), sigmas=[args.sigma], sets={k: [v] for k, v in sets.items()},
-                      cycles=args.cycles, rate_hz=args.rate, out=out, order="hurst")
+                      cycles=args.cycles, rate_hz=args.rate, out=out, order="hurst", **goal_axes_of(args))
+    goals = list(dict.fromkeys(j.point.get("goal") for j in grid.jobs))
+    files = list(dict.fromkeys(j.point.get("terrain_file") for j in grid.jobs))
     jobs = []
     for job in grid.jobs:
         p = job.point
-        name = f"{p['planner']}-s{p['terrain_seed']}-h{p['hurst']:.2f}"
+        if p.get("terrain_file") is not None:
+            name = f"{p['planner']}-t{files.index(p['terrain_file']) + 1}-{Path(p['terrain_file']).stem}"
+        else:
+            name = f"{p['planner']}-s{p['terrain_seed']}-h{p['hurst']:.2f}"
+        if p.get("goal") is not None and len(goals) > 1:  # one series file per walk
+            name += f"-g{goals.index(p['goal']) + 1}"
         first = job.index < len(PLANNERS)
         jobs.append(dataclasses.replace(job, series_path=str(out / "series" / f"{name}.npz"),
                                         rrd_path=str(out / f"{p['planner']}.rrd") if args.rrd and first else None))
     (variant,) = grid.variants  # one value per key: one config for every walk
     return ComparePlan(jobs, grid, variant.config, sets)
+
+
+def goal_axes_of(args: argparse.Namespace) -> dict[str, Any]:
+    """compare's goal, start and terrain-file axes (:func:`controller.cli.campaign.goals.goal_axes`), the
+    fractal's flags refused beside --terrain."""
+    from controller.cli.campaign.goals import goal_axes
+    from controller.config import load_config
+
+    return goal_axes(args, load_config(args.config).sim.terrain.resolution_m,
+                     **{"--seeds": args.seeds, "--hurst": args.hurst, "--sigma": args.sigma})
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -150,6 +176,8 @@ def check_args(args: argparse.Namespace) -> None:
         raise ConfigError(f"--jobs: expected a whole number >= 1, got {args.jobs}")
     if args.out.exists() and not args.out.is_dir():
         raise ConfigError(f"--out: {args.out} exists and is not a folder")
+    if not args.redraw:
+        goal_axes_of(args)  # a malformed goal, a missing terrain file: one line before anything runs
 
 
 def compare(args: argparse.Namespace, argv_text: str = "astroclimb compare") -> dict[str, Any]:
@@ -168,14 +196,19 @@ def compare(args: argparse.Namespace, argv_text: str = "astroclimb compare") -> 
     out: Path = args.out
     if args.redraw:
         runs, meta = load_report(out)
-        return _document(write_report(out, runs, meta), out)
+        files = write_report(out, runs, meta)
+        add_goal_report(files, [r.summary for r in runs])
+        return _document(files, out)
     plan = plan_jobs(args, out)  # every config key checked before anything is written
     cfg, jobs = plan.config, plan.jobs
     (out / "series").mkdir(parents=True, exist_ok=True)
     plan.grid.write_files()  # with --set: OUT/configs/<hash>.toml, the config each row's `sim` command reads
     progress = not args.quiet
     if progress:
-        print(f"compare: {len(jobs)} walks ({len(jobs) // 2} terrain(s) x 2 planners, {args.cycles} cycle(s) "
+        goals = len({j.point.get("goal") for j in jobs})
+        each = f"to {goals} goal(s), up to {args.max_steps} steps" if jobs[0].point.get("goal") is not None \
+            else f"{args.cycles} cycle(s)"
+        print(f"compare: {len(jobs)} walks ({len(jobs) // 2} terrain(s) x 2 planners, {each} "
               f"each), {min(args.jobs, len(jobs))} at a time", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     results: dict[int, dict[str, Any]] = {}
@@ -197,10 +230,13 @@ def compare(args: argparse.Namespace, argv_text: str = "astroclimb compare") -> 
             summary["wall_s"] = outcome["wall_s"]
             results[job.index] = summary
             if progress:
-                print(f"  {summary['planner']:8s} seed {summary['terrain_seed']} Hurst {summary['hurst']:.2f}: "
+                print(f"  {job.label()}: "
                       f"{summary['steps_completed']}/{summary['steps_requested']} steps, "
                       f"{len(summary['detachments'])} detachments, peak {summary['max_contact_force_n']:.3f} N, "
-                      f"min GIA margin {summary['min_gia_margin']:.3f} m/s^2 ({summary['wall_s']:.0f} s wall)",
+                      f"min GIA margin {summary['min_gia_margin']:.3f} m/s^2"
+                      + ("" if row.get("reached") is None else
+                         f", goal {'reached' if row['reached'] else 'NOT reached'}")
+                      + f" ({summary['wall_s']:.0f} s wall)",
                       file=sys.stderr, flush=True)
     finally:
         store.end(campaign_id, walked=len(results) + len(failures), failed=len(failures),
@@ -218,7 +254,64 @@ def compare(args: argparse.Namespace, argv_text: str = "astroclimb compare") -> 
             "holding_force_n": cfg.sim.holding_force_n, "sets": plan.sets, "jobs": args.jobs, "wall_s": wall_s,
             "recordings": [j.rrd_path for j in jobs if j.rrd_path is not None], "results": RESULTS_FILE,
             "engine": engine.name}
-    return _document(write_report(out, runs, meta), out)
+    if any(j.point.get("goal") is not None for j in jobs):
+        meta.update(goals=list(dict.fromkeys(j.point["goal"] for j in jobs)), max_steps=args.max_steps)
+        del meta["cycles"]  # a walk to a goal takes steps, not cycles
+    if any(j.point.get("start") is not None for j in jobs):
+        meta["start"] = jobs[0].point["start"]
+    if any(j.point.get("terrain_file") is not None for j in jobs):
+        meta["terrain_files"] = list(dict.fromkeys(j.point["terrain_file"] for j in jobs))
+    files = write_report(out, runs, meta)
+    add_goal_report(files, [r.summary for r in runs])
+    return _document(files, out)
+
+
+def goal_rows(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """compare's walks as the campaign report's rows (its goal columns from each `sim` summary): what
+    :func:`controller.cli.campaign.report.goal_rates` reads. A walk on a terrain file has no Hurst."""
+    from controller.cli.campaign.store import goal_columns
+
+    rows = []
+    for s in summaries:
+        cols = goal_columns({}, s)
+        on_file = cols["terrain_file"] is not None
+        rows.append({"status": "ok", "planner": s.get("planner"),
+                     "terrain_seed": None if on_file else s.get("terrain_seed"),
+                     "hurst": None if on_file else s.get("hurst"), "sigma_m": None if on_file else s.get("sigma_m"),
+                     "sets": "{}", **cols, "why_not": (s.get("goal") or {}).get("why_not") or ""})
+    return rows
+
+
+def add_goal_report(files: Any, summaries: Sequence[dict[str, Any]]) -> None:
+    """With walks to a goal: ``goals`` in summary.json (:func:`controller.cli.campaign.report.goal_rates`:
+    per planner the rate reached, its 95 % Wilson interval, the median error and steps of the reached ones,
+    and the same per goal and per terrain) and report.md's section on them, with a row per walk. Nothing
+    without a goal: such a report is as before."""
+    from controller.cli.campaign.report import goal_rates, render_goals, terrain_key
+
+    rows = goal_rows(summaries)
+    if not any(r["goal"] for r in rows):
+        return
+    doc = json.loads(files.summary_json.read_text())
+    doc["goals"] = goal_rates(rows)
+    files.summary_json.write_text(json.dumps(doc, indent=1) + "\n")
+    lines = ["", *render_goals(rows), "", "Each walk to a goal (the goal's last waypoint is judged):", "",
+             "| planner | terrain | goal | reached | error, mm | steps | path, cm | time, s | why not |",
+             "|---|---|---|---|---:|---:|---:|---:|---|"]
+    for r, s in zip(rows, summaries):
+        if not r["goal"]:
+            continue
+        terrain = terrain_key(r) if r["terrain_file"] else f"seed {r['terrain_seed']}, Hurst {terrain_key(r)}"
+
+        def num(x: float | None, scale: float, fmt: str) -> str:
+            return "-" if x is None else format(x * scale, fmt)
+
+        lines.append(f"| {r['planner']} | {terrain} | {r['goal']} | {'yes' if r['reached'] else 'no'} | "
+                     f"{num(r['goal_error_m'], 1000, '.1f')} | {'-' if r['goal_steps'] is None else r['goal_steps']} | "
+                     f"{num(r['path_length_m'], 100, '.1f')} | {num(r['goal_time_s'], 1, '.1f')} | "
+                     f"{r['why_not'].replace('|', '/') or '-'} |")
+    with files.report_md.open("a") as fh:
+        fh.write("\n".join(lines) + "\n")
 
 
 def _document(files: Any, out: Path) -> dict[str, Any]:
@@ -236,6 +329,9 @@ def human(d: dict[str, Any]) -> str:
                      f"({a['detachment_rate'] * 100:.0f} %), detachments {a['total_detachments']}, "
                      f"steps {a['steps_completed']}/{a['steps_requested']}, peak force {a['max_contact_force_n']:.3f} N, "
                      f"min GIA margin {a['min_gia_margin']:.3f} m/s^2")
+    from controller.cli.campaign.report import goal_human_lines
+
+    lines += goal_human_lines(d.get("goals") or {})
     lines.append(f"  {d['report_md']}")
     lines += [f"  {f}" for f in d["figures"]]
     lines += [f"  {r}" for r in d["recordings"]]

@@ -15,6 +15,16 @@ here), and of walks that went adrift (the world's ``adrift``: fewer than two fee
 even for a moment), each of every walk of the group, with the same Wilson intervals; of the walks that
 lost a hold in the world, the rate recovered (done with four feet held); and the false losses (a grip
 loss the world never caused) in the walks without an injected fault (:func:`false_losses_fault_free`).
+
+Goals (:func:`goal_rates`), only when some walk had one: per planner, the rate of goals reached (the world's
+truth puts the base within the goal's tolerance at the end, and its yaw when the goal gives one) of the
+walks to a goal that ran to a summary, with a 95 % Wilson interval, failed walks counted beside; the
+median error, steps, time and path length of the reached ones; and the same per value of every axis that
+takes several values among them (the goal, the Hurst exponent, the terrain file, the start, sigma, the
+rate, the fault set, a ``--set`` key). Walks without a goal report as before, and have no goal figures.
+
+A walk on a terrain file has no Hurst exponent: where the rates are per Hurst, its file's name stands in
+its place (after the Hurst values), and the figure draws the fractal walks only.
 """
 
 from __future__ import annotations
@@ -61,6 +71,36 @@ def hurst_key(hurst: float) -> str:
     return f"{float(hurst):.2f}"
 
 
+def terrain_file_name(row: dict[str, Any]) -> str | None:
+    """The name of a row's terrain file (None: the fractal terrain)."""
+    path = row.get("terrain_file")
+    return Path(str(path)).name if path else None
+
+
+def terrain_key(row: dict[str, Any]) -> str:
+    """Where a row walked, as the rates key it: its Hurst key, or the name of its terrain file."""
+    name = terrain_file_name(row)
+    if name is not None or row.get("hurst") is None:
+        return name or "(unknown terrain)"
+    return hurst_key(row["hurst"])
+
+
+def _terrain_order(keys) -> list[str]:
+    """Hurst keys smooth to rough, then terrain files by name."""
+    def key(k: str) -> tuple[int, float, str]:
+        try:
+            return 0, -float(k), k
+        except ValueError:
+            return 1, 0.0, k
+
+    return sorted(set(keys), key=key)
+
+
+def goal_of(row: dict[str, Any]) -> str | None:
+    """A row's goal (its canonical text), None for a walk without one (or a row from before goals)."""
+    return row.get("goal") or None
+
+
 def _sets(row: dict[str, Any]) -> dict[str, Any]:
     s = row.get("sets")
     return json.loads(s) if isinstance(s, str) else dict(s or {})
@@ -79,6 +119,10 @@ def variant_axes(rows: Sequence[dict[str, Any]]) -> list[str]:
             axes.append(col)
     if len({fault_set_of(r) for r in rows}) > 1:
         axes.append("faults")
+    if len({goal_of(r) for r in rows}) > 1:
+        axes.append("goal")
+    if len({_start_of(r) for r in rows}) > 1:
+        axes.append("start")
     values: dict[str, set[str]] = {}
     for r in rows:
         for k, v in _sets(r).items():
@@ -90,22 +134,39 @@ def variant_axes(rows: Sequence[dict[str, Any]]) -> list[str]:
     return axes
 
 
+def _start_of(row: dict[str, Any]) -> str | None:
+    """A row's ``--start`` (from its grid point: there is no column of its own), None: the config's."""
+    try:
+        return json.loads(row.get("point_key") or "{}").get("start")
+    except (TypeError, ValueError):
+        return None
+
+
+def axis_label(row: dict[str, Any], a: str) -> str:
+    """A row's value of the axis ``a`` (of :func:`variant_axes`, or ``hurst`` / ``terrain_file``) as a label."""
+    if a == "sigma_m":
+        return "terrain file" if row.get("sigma_m") is None else f"sigma {row['sigma_m'] * 1000:g} mm"
+    if a == "cycles":
+        return "to a goal" if row.get("cycles") is None else f"{row['cycles']} cycle(s)"
+    if a == "rate_hz":
+        return f"{row['rate_hz'] or 'config'} Hz"
+    if a == "faults":
+        return f"faults {fault_set_of(row)}"
+    if a == "goal":
+        return f"goal {goal_of(row) or '(none)'}"
+    if a == "start":
+        return f"from {_start_of(row) or 'the config start'}"
+    if a == "hurst":
+        return "terrain file" if row.get("hurst") is None else f"Hurst {hurst_key(row['hurst'])}"
+    if a == "terrain_file":
+        return terrain_file_name(row) or "fractal terrain"
+    key = a[4:]
+    v = _sets(row).get(key, "(config)")
+    return f"{key}={v if isinstance(v, str) else json.dumps(v)}"
+
+
 def variant_of(row: dict[str, Any], axes: Sequence[str]) -> str:
-    parts = [str(row["planner"])]
-    for a in axes:
-        if a == "sigma_m":
-            parts.append(f"sigma {row['sigma_m'] * 1000:g} mm")
-        elif a == "cycles":
-            parts.append(f"{row['cycles']} cycle(s)")
-        elif a == "rate_hz":
-            parts.append(f"{row['rate_hz'] or 'config'} Hz")
-        elif a == "faults":
-            parts.append(f"faults {fault_set_of(row)}")
-        else:
-            key = a[4:]
-            v = _sets(row).get(key, "(config)")
-            parts.append(f"{key}={v if isinstance(v, str) else json.dumps(v)}")
-    return " ".join(parts)
+    return " ".join([str(row["planner"])] + [axis_label(row, a) for a in axes])
 
 
 def _cell(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -143,13 +204,14 @@ def _order(names: Sequence[str]) -> list[str]:
 
 def rates(rows: Sequence[dict[str, Any]], by: str = "planner") -> dict[str, dict[str, dict[str, Any]]]:
     """{planner (or variant): {hurst key: {walks, detachment_rate, ci_low, ci_high, adrift_rate, ...}}},
-    Hurst smooth to rough. ``by="variant"`` splits the planners by the other varying axes."""
+    Hurst smooth to rough (a terrain file's walks under the file's name, after them). ``by="variant"``
+    splits the planners by the other varying axes."""
     axes = variant_axes(rows) if by == "variant" else []
     groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for r in rows:
         name = variant_of(r, axes) if by == "variant" else str(r["planner"])
-        groups.setdefault(name, {}).setdefault(hurst_key(r["hurst"]), []).append(r)
-    return {name: {h: _cell(groups[name][h]) for h in sorted(groups[name], key=float, reverse=True)}
+        groups.setdefault(name, {}).setdefault(terrain_key(r), []).append(r)
+    return {name: {h: _cell(groups[name][h]) for h in _terrain_order(groups[name])}
             for name in _order(list(groups))}
 
 
@@ -230,6 +292,56 @@ def false_losses_fault_free(rows: Sequence[dict[str, Any]]) -> dict[str, dict[st
     return out
 
 
+GOAL_AXES = ("goal", "hurst", "terrain_file")  # besides the variant axes (start, sigma, rate, faults, set keys)
+
+
+def _median(values: Sequence[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
+def goal_cell(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Of the walks to a goal in ``rows``: how many ran to a summary (``walks``; the others are ``failed``),
+    how many reached it (rate, 95 % Wilson interval), and the median error (m), steps, time (s) and path
+    length (m) of the reached ones (None when none was)."""
+    ok = [r for r in rows if r["status"] == "ok" and r.get("reached") is not None]
+    n = len(ok)
+    reached = [r for r in ok if r["reached"]]
+    lo, hi = wilson(len(reached), n)
+
+    def med(col: str) -> float | None:
+        return _median([float(r[col]) for r in reached if r.get(col) is not None])
+
+    return {"walks": n, "failed": len(rows) - n, "reached": len(reached),
+            "reached_rate": len(reached) / n if n else 0.0, "reached_ci_low": lo, "reached_ci_high": hi,
+            "error_median_m": med("goal_error_m"), "steps_median": med("goal_steps"),
+            "time_median_s": med("goal_time_s"), "path_length_median_m": med("path_length_m"),
+            "not_reached_error_median_m": _median([float(r["goal_error_m"]) for r in ok if not r["reached"]
+                                                   and r.get("goal_error_m") is not None])}
+
+
+def goal_rates(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """{planner: {"all": cell, "by": {axis: {value: cell}}}} (:func:`goal_cell`) of the rows with a goal
+    ({} when none has one), ``by`` holding every axis that takes several values among them (:data:`GOAL_AXES`
+    and the variant axes but cycles, values labelled by :func:`axis_label`, in the order the rows first name
+    them; Hurst smooth to rough)."""
+    mine_all = [r for r in rows if goal_of(r) is not None]
+    if not mine_all:
+        return {}
+    axes = [a for a in GOAL_AXES if len({axis_label(r, a) for r in mine_all}) > 1]
+    axes += [a for a in variant_axes(mine_all) if a not in axes and a != "cycles"]
+    out: dict[str, dict[str, Any]] = {}
+    for planner in _order([str(r["planner"]) for r in mine_all]):
+        mine = [r for r in mine_all if str(r["planner"]) == planner]
+        by: dict[str, dict[str, Any]] = {}
+        for a in axes:
+            labels = list(dict.fromkeys(axis_label(r, a) for r in mine))
+            if a == "hurst":
+                labels.sort(key=lambda t: (0, -float(t.split()[-1])) if t.startswith("Hurst ") else (1, 0.0))
+            by[a] = {v: goal_cell([r for r in mine if axis_label(r, a) == v]) for v in labels}
+        out[planner] = {"all": goal_cell(mine), "by": by}
+    return out
+
+
 def throughput(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Walks per CPU-hour (from each walk's own CPU seconds, measured in its worker), wall and CPU seconds."""
     ok = [r for r in rows if r["status"] == "ok" and r.get("cpu_s") is not None]
@@ -265,11 +377,14 @@ def render_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
     if meta.get("command"):
         lines += [f"Command: `{meta['command']}`", ""]
     lines += [PAPER_NOTE, ""]
+    files = any(terrain_file_name(r) for r in rows)
+    where = "Hurst or terrain file" if files else "Hurst"
     lines += ["## Detachment and adrift rates against roughness", "",
               "A walk *detached* when the world lost at least one grasp in it; it was *adrift* when fewer than "
               "two feet held at some physics step. Rates are of the walks that ran to a summary, with 95 % "
-              "Wilson intervals; lower Hurst is rougher.", "",
-              "| variant | Hurst | walks | detached | detachment rate (95 % CI) | adrift | adrift rate (95 % CI) | failed |",
+              "Wilson intervals; lower Hurst is rougher." + (" A walk on a terrain file is listed under the "
+                                                            "file's name." if files else ""), "",
+              f"| variant | {where} | walks | detached | detachment rate (95 % CI) | adrift | adrift rate (95 % CI) | failed |",
               "|---|---:|---:|---:|---|---:|---|---:|"]
     for name, per in by_variant.items():
         for h, c in per.items():
@@ -280,11 +395,13 @@ def render_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
                          f"({_pct(c['ci_low'])}-{_pct(c['ci_high'])}) | {c['adrift']} | {_pct(c['adrift_rate'])} "
                          f"({_pct(c['adrift_ci_low'])}-{_pct(c['adrift_ci_high'])}) | {c['failed']} |")
     lines += ["", *render_endings(rows)]
+    if any(goal_of(r) is not None for r in rows):
+        lines += ["", *render_goals(rows)]
     holding = next((float(r["holding_force_n"]) for r in rows if r.get("holding_force_n")), 0.9)
     lines += ["", "## Peak hold force and lowest GIA margin", "",
               f"Per walk: the largest hold force on any gripper (push or pull; a pull above {holding:.2f} N breaks "
               "a grasp) and the lowest GIA margin (below 0: the robot would tip or slide).", "",
-              "| variant | Hurst | median peak force, N | max peak force, N | median lowest GIA margin, m/s^2 "
+              f"| variant | {where} | median peak force, N | max peak force, N | median lowest GIA margin, m/s^2 "
               "| lowest GIA margin, m/s^2 | median speed (walks not adrift), cm/s |", "|---|---:|---:|---:|---:|---:|---:|"]
     for name, per in by_variant.items():
         for h, c in per.items():
@@ -303,7 +420,8 @@ def render_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
                   "| planner | seed | Hurst | status | error | re-run alone |", "|---|---:|---:|---|---|---|"]
         for r in fails[:50]:
             err = (r.get("error") or "").replace("|", "\\|")
-            lines.append(f"| {r['planner']} | {r['terrain_seed']} | {r['hurst']:.2f} | {r['status']} | {err} | "
+            seed = "-" if r.get("terrain_seed") is None else r["terrain_seed"]
+            lines.append(f"| {r['planner']} | {seed} | {terrain_key(r)} | {r['status']} | {err} | "
                          f"`{r['sim_command']}` |")
         if len(fails) > 50:
             lines.append(f"| ... {len(fails) - 50} more in the results file | | | | | |")
@@ -317,6 +435,38 @@ def render_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
 
 def _rate_text(c: dict[str, Any], name: str) -> str:
     return f"{c[name]} ({_pct(c[name + '_rate'])}, {_pct(c[name + '_ci_low'])}-{_pct(c[name + '_ci_high'])})"
+
+
+def _mm(x: float | None) -> str:
+    return "-" if x is None else f"{x * 1000:.1f}"
+
+
+def _goal_row(planner: str, axis: str, value: str, c: dict[str, Any]) -> str:
+    if not c["walks"]:
+        return f"| {planner} | {axis} | {value} | 0 | - | - | - | - | - | {c['failed']} |"
+    return (f"| {planner} | {axis} | {value} | {c['walks']} | {c['reached']} ({_pct(c['reached_rate'])}, "
+            f"{_pct(c['reached_ci_low'])}-{_pct(c['reached_ci_high'])}) | {_mm(c['error_median_m'])} | "
+            f"{_f(c['steps_median'], '.0f')} | {_f(c['time_median_s'], '.1f')} | "
+            f"{_mm(c['not_reached_error_median_m'])} "
+            f"| {c['failed']} |")
+
+
+def render_goals(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The report's section on goals reached, per planner and per value of each axis that varies."""
+    lines = ["## Goals reached", "",
+             "Of the walks to a goal that ran to a summary: *reached* when the world's truth puts the base within "
+             "the goal's tolerance at the end (and its yaw, when the goal gives one), a count (rate, 95 % Wilson "
+             "interval); the median error, steps and walking time are of the reached walks, the last error "
+             "column of the others. Failed walks (raised, or lost with their worker) are counted beside.", "",
+             "| planner | axis | value | walks | reached (rate, 95 % CI) | median error, mm | median steps "
+             "| median time, s | median error not reached, mm | failed |",
+             "|---|---|---|---:|---|---:|---:|---:|---:|---:|"]
+    for planner, per in goal_rates(rows).items():
+        lines.append(_goal_row(planner, "*all*", "", per["all"]))
+        for axis, cells in per["by"].items():
+            for value, c in cells.items():
+                lines.append(_goal_row(planner, axis, value.replace("|", "\\|"), c))
+    return lines
 
 
 def render_endings(rows: Sequence[dict[str, Any]]) -> list[str]:
@@ -353,6 +503,27 @@ def render_endings(rows: Sequence[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def goal_human_lines(goals: dict[str, Any]) -> list[str]:
+    """The human lines of the goals reached, per planner and per axis value (campaign's and compare's)."""
+    lines = []
+
+    def text(c: dict[str, Any]) -> str:
+        if not c["walks"]:
+            return f"0 walks ran to a summary, {c['failed']} failed"
+        err = "" if c["error_median_m"] is None else (f", median error {c['error_median_m'] * 1000:.1f} mm in "
+                                                      f"{c['steps_median']:.0f} steps")
+        return (f"reached {c['reached']}/{c['walks']} ({c['reached_rate'] * 100:.0f} %, 95 % CI "
+                f"{c['reached_ci_low'] * 100:.0f}-{c['reached_ci_high'] * 100:.0f} %){err}"
+                + (f", {c['failed']} failed" if c["failed"] else ""))
+
+    for planner, per in goals.items():
+        lines.append(f"  {planner:8s} goals: {text(per['all'])}")
+        for axis, cells in per["by"].items():
+            for value, c in cells.items():
+                lines.append(f"  {planner:8s}   {value}: {text(c)}")
+    return lines
+
+
 # ---------------------------------------------------------------------------------------------- figure
 
 def _colours(names: Sequence[str]) -> dict[str, str]:
@@ -370,6 +541,7 @@ def plot_campaign(path: Path, rows: Sequence[dict[str, Any]], title: str) -> Pat
     """Six panels: detachment and adrift rate vs Hurst (Wilson bars), peak hold force and lowest GIA margin
     per Hurst (boxes), speed against detachment rate, wall time per walk."""
     plt = pyplot()
+    rows = [r for r in rows if r.get("hurst") is not None]  # the fractal walks: a terrain file has no Hurst
     by_variant = rates(rows, by="variant")
     names = list(by_variant)
     colour = _colours(names)
@@ -468,7 +640,7 @@ def write_campaign_report(out: Path, rows: Sequence[dict[str, Any]], meta: dict[
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figures = []
-    if any(r["status"] == "ok" for r in rows):
+    if any(r["status"] == "ok" and r.get("hurst") is not None for r in rows):
         n = len(rows)
         figures.append(plot_campaign(out / FIGURE, rows, f"astroclimb campaign: {n} walk(s)"))
     md = out / "report.md"
