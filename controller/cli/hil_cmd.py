@@ -379,6 +379,14 @@ def run_emulate(args: argparse.Namespace, ready: threading.Event | None = None,
         for sig, old in previous.items():
             signal.signal(sig, old)
         sys.setswitchinterval(switch)
+        try:  # where the world has the robot at the end (what `run --goal`'s own estimate is judged against)
+            pos, quat = rig.world.base_pose()
+            from controller.planning.navigation import base_yaw_rad
+
+            print(f"hil emulate: world: base at ({pos[0]:.4f}, {pos[1]:.4f}) m, yaw "
+                  f"{math.degrees(base_yaw_rad(quat)):.2f} deg", file=sys.stderr, flush=True)
+        except Exception:  # noqa: BLE001 - a world that is gone has nothing to say
+            pass
         rig.close()
     st = rig.stats()
     wc = st["world_clock"]

@@ -120,3 +120,51 @@ def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding(tmp_path
     expiries = re.search(r"(\d+) Bus Watchdog expiries", said)
     assert expiries is not None, said
     assert int(expiries.group(1)) == 0, said  # the host talked to every servo until it closed
+
+
+@pytest.mark.timeout(2 * HANG_GUARD_S + 2 * RUN_HANG_GUARD_S + 60)
+def test_run_walks_to_a_goal_on_the_emulators_terrain_by_its_own_estimate(tmp_path: Path):
+    """`run --terrain F --start S --goal G` against `hil emulate --terrain F --start S`: the same file and start
+    put both in one frame; run judges the goal by its own estimate (the held feet's odometry), and the world's
+    final pose, printed by the emulator, is set beside it."""
+    from sim.fractal import fractal_heightmap
+
+    terrain = tmp_path / "ground.npy"
+    fractal_heightmap(1.28, 0.005, 0.03, 0.5, 2).save(terrain)
+    config = tmp_path / "hubrobo_hardware_generous.toml"
+    config.write_text(GENEROUS_MARGINS.format(shipped=CONFIG_DIR / "hubrobo_hardware.toml"))
+    start, goal = "0.02,-0.01,10", (0.1, 0.04)
+    emulate = subprocess.Popen([sys.executable, "-m", "controller.cli", "hil", "emulate", "--config", str(config),
+                                "--json", "--terrain", str(terrain), "--start", start],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout: queue.Queue = queue.Queue()
+    stderr: queue.Queue = queue.Queue()
+    for stream, into in ((emulate.stdout, stdout), (emulate.stderr, stderr)):
+        threading.Thread(target=_lines, args=(stream, into), daemon=True).start()
+    try:
+        line = stdout.get(timeout=HANG_GUARD_S)
+        assert line, f"hil emulate ended before serving (exit {emulate.poll()})"
+        ports = json.loads(line)
+        run = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config", str(config),
+                              "--port", f"main={ports['dynamixel']}", "--port", f"imu={ports['imu']}",
+                              "--terrain", str(terrain), "--start", start, "--goal", f"{goal[0]},{goal[1]}",
+                              "--max-steps", "12", "--no-rt", "--json"],
+                             capture_output=True, text=True, timeout=2 * RUN_HANG_GUARD_S)
+    finally:
+        emulate.send_signal(signal.SIGINT)
+        try:
+            emulate.wait(timeout=HANG_GUARD_S)
+        except subprocess.TimeoutExpired:
+            os.kill(emulate.pid, signal.SIGKILL)
+            emulate.wait(timeout=HANG_GUARD_S)
+            raise
+    said = _drain(stderr)
+    summary = json.loads(run.stdout) if run.stdout.strip() else {}
+    g = summary.get("goal") or {}
+    assert g.get("judged_by") == "estimate", (run.stderr[-2000:], summary.get("hold_reason"))
+    assert g["reached"] and run.returncode == 0, (g, summary.get("hold_reason"))
+    world = re.search(r"world: base at \(([-\d.]+), ([-\d.]+)\) m", said)
+    assert world, said
+    world_error = ((float(world.group(1)) - goal[0]) ** 2 + (float(world.group(2)) - goal[1]) ** 2) ** 0.5
+    print(f"run's estimate: {g['error_m'] * 1e3:.1f} mm from the goal; the world's: {world_error * 1e3:.1f} mm")
+    assert world_error < 0.03  # the estimate is odometry on held feet: the world agrees within a few cm
