@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 # flags whose value is a list of numbers that may start with a minus sign (--goal -0.3,0): argparse takes
 # "-0.3,0" for a flag (only a lone negative number passes as a value), so such a value is joined to its flag
 _SIGNED_LIST_FLAGS = ("--goal", "--start")
-_SIGNED_LIST = re.compile(r"^-\d*\.?\d+(e[-+]?\d+)?(,[-+]?\d*\.?\d+(e[-+]?\d+)?)*$", re.IGNORECASE)
+_SIGNED_LIST = re.compile(r"^-\d*\.?\d+(e[-+]?\d+)?([,;][-+]?\d*\.?\d+(e[-+]?\d+)?)*$", re.IGNORECASE)
 
 
 def join_signed_values(argv: Sequence[str]) -> list[str]:

@@ -26,7 +26,11 @@ Entity paths (what to look for in the viewer)
 | `world/hubrobo/base_frame` | base frame axes (in `base_link`) | static |
 | `world/plan/swing_path` | the current step's planned swing path (world) | 1 per plan |
 | `world/plan/regression_plane` | a square of the step's regression plane | 1 per plan |
-| `world/plan/foothold` | the step's target foothold | 1 per plan |
+| `world/plan/foothold` | the step's target foothold (a goal-directed step's: coloured by its graspability) | 1 per plan |
+| `world/plan/candidates` | a goal-directed step's best candidate footholds, on the terrain | 1 per plan |
+| `world/plan/target` | where that step's foot aimed (its nominal stance about the pose ahead) | 1 per plan |
+| `world/goal/<k>` (`/ring`, `/yaw`) | each goal on the terrain, the last one gold, an arrow for its yaw | static |
+| `world/graspability` | the graspable cells on the map's surface, coloured by score (at most 50k) | static |
 | `world/grippers` | one point per foot, coloured by gripper state (green holding, yellow open, orange closing, purple empty, red fault) | 1 per 3D frame |
 | `world/contacts/force_n` | force arrows per foot, 0.1 m per N (truth) | 1 per 3D frame with truth |
 | `world/detachments` | red marker where the world lost a grasp (truth; a planned release is not one) | 1 per detachment |
