@@ -86,18 +86,28 @@ PAPER_NOTE = ("The terrain's roughness (Hurst) and several other settings are th
 # ---------------------------------------------------------------------------------------------- aggregates
 
 
-def terrain_key(summary: dict[str, Any]) -> tuple[int, float, float]:
-    """(seed, sigma_m, hurst): the runs with the same key walked the same world."""
+def terrain_key(summary: dict[str, Any]) -> tuple:
+    """(seed, sigma_m, hurst) of a generated terrain, ("file", name, sha256[:12]) of a terrain file: the runs
+    with the same key walked the same world."""
+    t = summary.get("terrain") or {}
+    if t.get("source") == "file":
+        p = t.get("provenance", {})
+        return "file", Path(str(p.get("path", "?"))).name, str(p.get("sha256", ""))[:12]
     return int(summary["terrain_seed"]), float(summary["sigma_m"]), float(summary["hurst"])
 
 
-def terrain_label(key: tuple[int, float, float]) -> str:
+def terrain_label(key: tuple) -> str:
+    if key[0] == "file":
+        return f"{key[1]} (sha256 {key[2]})"
     seed, sigma_m, hurst = key
     return f"seed {seed}, sigma {sigma_m * 1000:.0f} mm, Hurst {hurst:.2f}"
 
 
-def terrain_slug(key: tuple[int, float, float]) -> str:
-    """A file-name-safe name of a terrain, e.g. ``s1-h0.80-sig30mm``."""
+def terrain_slug(key: tuple) -> str:
+    """A file-name-safe name of a terrain, e.g. ``s1-h0.80-sig30mm`` (a file's: ``file-NAME-SHA``)."""
+    if key[0] == "file":
+        name = "".join(c if c.isalnum() or c in "-_." else "_" for c in key[1])
+        return f"file-{name}-{key[2]}"
     seed, sigma_m, hurst = key
     return f"s{seed}-h{hurst:.2f}-sig{sigma_m * 1000:.0f}mm"
 
@@ -117,7 +127,9 @@ def _aggregate(summaries: Sequence[dict[str, Any]], holding_force_n: float) -> d
         "total_detachments": sum(len(s["detachments"]) for s in summaries),
         "steps_completed": sum(int(s["steps_completed"]) for s in summaries),
         "steps_requested": sum(int(s["steps_requested"]) for s in summaries),
-        "runs_completed": sum(1 for s in summaries if int(s["steps_completed"]) >= int(s["steps_requested"])),
+        # a walk to a goal is complete when it reached it (its steps_requested is a limit, not a count)
+        "runs_completed": sum(1 for s in summaries if (s["goal"]["reached"] if s.get("goal")
+                                                       else int(s["steps_completed"]) >= int(s["steps_requested"]))),
         "max_contact_force_n": max((float(s["max_contact_force_n"]) for s in summaries), default=0.0),
         "median_peak_contact_force_n": float(np.median([s["max_contact_force_n"] for s in summaries])) if n else 0.0,
         "min_gia_margin": min((float(s["min_gia_margin"]) for s in summaries), default=0.0),
@@ -178,7 +190,7 @@ def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float) -> s
     incomplete = {p: aggregates[p]["runs"] - aggregates[p]["runs_completed"] for p in names}
     if any(incomplete.values()):
         reasons = sorted({r for p in names for r in aggregates[p]["hold_reasons"]})
-        parts.append("Runs that stopped before their last step: " + ", ".join(
+        parts.append("Runs that stopped before their last step or short of their goal: " + ", ".join(
             f"{PLANNER_LABEL.get(p, p)} {incomplete[p]} of {aggregates[p]['runs']}" for p in names)
             + (" (the controller held: " + ", ".join(f'"{r}"' for r in reasons) + ")" if reasons else "") + ".")
     parts.append("Peak |hold force| " + ", ".join(
@@ -215,8 +227,10 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
     names = [p for p in PLANNER_ORDER if p in aggregates] + [p for p in aggregates if p not in PLANNER_ORDER]
     head = _pair([PLANNER_LABEL.get(p, p) for p in names])
     holding = float(meta.get("holding_force_n", 0.9))
+    what = (f"walks to {', '.join(str(g) for g in meta['goals'])} (at most {meta.get('max_steps', '?')} steps)"
+            if meta.get("goals") else f"{meta.get('cycles', '?')} gait cycle(s)")
     lines = ["# astroclimb compare: baseline vs RAMP", "",
-             f"{meta.get('cycles', '?')} gait cycle(s) per run on {len({terrain_key(s) for s in summaries})} "
+             f"{what} per run on {len({terrain_key(s) for s in summaries})} "
              f"terrain(s); holding force {holding:.2f} N; config `{meta.get('config', '?')}`; "
              f"wall time {float(meta.get('wall_s', 0.0)):.0f} s.", "",
              f"Command: `{meta.get('command', 'astroclimb compare')}`", "",
@@ -240,7 +254,7 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
     by_key: dict[tuple[int, float, float], dict[str, dict[str, Any]]] = {}
     for s in summaries:
         by_key.setdefault(terrain_key(s), {})[s["planner"]] = s
-    for key in sorted(by_key, key=lambda k: (-k[2], k[0], k[1])):
+    for key in sorted(by_key, key=lambda k: (1, k[1], k[2], 0.0) if k[0] == "file" else (0, -k[2], k[0], k[1])):
         runs = by_key[key]
 
         def cell(fmt, runs=runs) -> str:
@@ -249,7 +263,9 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
         def flag(f: float) -> str:
             return f"**{f:.3f}**" if f > holding else f"{f:.3f}"
 
-        lines.append(f"| {key[0]} | {key[1] * 1000:.0f} | {key[2]:.2f} | "
+        where = (f"{key[1]} (file) | - | - | " if key[0] == "file"
+                 else f"{key[0]} | {key[1] * 1000:.0f} | {key[2]:.2f} | ")
+        lines.append(f"| {where}"
                      + " | ".join([cell(lambda s: f"{s['steps_completed']}/{s['steps_requested']}"),
                                    cell(lambda s: f"{len(s['detachments'])}"),
                                    cell(lambda s: flag(float(s['max_contact_force_n']))),
@@ -450,7 +466,8 @@ def write_report(out_dir: Path, runs: Sequence[RunResult], meta: dict[str, Any])
     aggregates = aggregate_runs(summaries, holding)
     terrains = group_by_terrain(runs)
     figures = [plot_overview(out_dir / "overview.png", terrains, summaries, aggregates, holding,
-                             f"baseline vs RAMP, {meta.get('cycles', '?')} cycle(s) per run")]
+                             "baseline vs RAMP, " + (f"walks to {', '.join(str(g) for g in meta['goals'])}"
+                                                     if meta.get("goals") else f"{meta.get('cycles', '?')} cycle(s) per run"))]
     if len(next(iter(aggregates.values()))["per_hurst"]) > 1:
         figures.append(plot_roughness(out_dir / "roughness.png", summaries, aggregates, holding))
     figures += [plot_terrain(out_dir / f"terrain-{terrain_slug(terrain_key(t[0].summary))}.png", t, holding)
