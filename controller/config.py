@@ -124,7 +124,9 @@ class GaitConfig:
     foothold_search_m: float = num(0.04, "m (graspable candidates around a foot's target)", gt=0.0, le=0.2)
     max_tries: int = num(6, "count (choices planned per step)", ge=1, le=50, integer=True)
     min_gia_margin: float = num(0.0, "m/s^2 (a chosen step's predicted support margin)", ge=-1e3, le=1e3)
-    min_manipulability: float = num(0.0, "m^3/rad^3 (every limb at a chosen step's end)", ge=0.0)
+    # every limb at a chosen step's end: HubRobo's nominal stance is 1.47e-3, the three goals' routes of the
+    # done-when figures stay above 6.5e-4; this refuses stances near a singularity without binding those
+    min_manipulability: float = num(4.0e-4, "m^3/rad^3 (every limb at a chosen step's end)", ge=0.0)
 
     @property
     def pace_factor(self) -> float:

@@ -102,7 +102,7 @@ class NavParams:
     min_gain_m: float = 0.002  # a step that brings no foot nearer its target than this is no progress
     max_tries: int = 6
     min_gia_margin: float = 0.0  # m/s^2, the planned support's predicted margin
-    min_manipulability: float = 0.0  # m^3/rad^3, every limb at the step's end
+    min_manipulability: float = 4.0e-4  # m^3/rad^3, every limb at the step's end
 
     def __post_init__(self) -> None:
         if not self.goals:

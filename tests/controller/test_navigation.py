@@ -182,3 +182,10 @@ def test_where_holds_are_sparser_than_the_stride_the_longest_stride_toward_the_g
     assert plan.limb == "lf"
     np.testing.assert_allclose(plan.foothold_world_m[:2], cells[0], atol=1e-9)
     assert plan.choice.gain_m == pytest.approx(0.10, abs=1e-9)  # progress toward the goal
+
+
+def test_a_choice_whose_end_stance_is_near_a_singularity_is_not_taken(world):
+    cfg, model, planner, start = world
+    nav = navigator_for(model, nav_params(cfg, Goal(0.3, 0.0), min_manipulability=1.0))  # no stance has this
+    with pytest.raises(NavigationError, match="manipulability"):
+        nav.plan_step(planner.plan, start, 0)
