@@ -137,9 +137,10 @@ def variant_axes(rows: Sequence[dict[str, Any]]) -> list[str]:
 def _start_of(row: dict[str, Any]) -> str | None:
     """A row's ``--start`` (from its grid point: there is no column of its own), None: the config's."""
     try:
-        return json.loads(row.get("point_key") or "{}").get("start")
+        point = json.loads(row.get("point_key") or "{}")
     except (TypeError, ValueError):
         return None
+    return point.get("start") if isinstance(point, dict) else None  # (an older key may be a list: no start)
 
 
 def axis_label(row: dict[str, Any], a: str) -> str:
