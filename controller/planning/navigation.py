@@ -351,22 +351,30 @@ class Navigator:
     def _graspable_within(self, centre_xy: np.ndarray, r: float, foot_xy: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray]:
         """The graspable cells within ``r`` of ``centre_xy`` and a stride of the foot, and their scores."""
-        g = self.grasp
-        res = float(g.resolution_m)
-        x0, y0 = g.origin_m
-        nx, ny = g.scores.shape
-        i0 = max(0, int(math.floor((centre_xy[0] - r - x0) / res)))
-        i1 = min(nx, int(math.ceil((centre_xy[0] + r - x0) / res)) + 1)
-        j0 = max(0, int(math.floor((centre_xy[1] - r - y0) / res)))
-        j1 = min(ny, int(math.ceil((centre_xy[1] + r - y0) / res)) + 1)
-        if i0 >= i1 or j0 >= j1:
-            return np.zeros((0, 2)), np.zeros(0)
-        window = np.asarray(g.scores[i0:i1, j0:j1])
-        ii, jj = np.nonzero(window >= g.threshold)
-        xy = np.column_stack([x0 + (ii + i0) * res, y0 + (jj + j0) * res])
-        near = (np.linalg.norm(xy - centre_xy[None, :], axis=1) <= r) \
-            & (np.linalg.norm(xy - foot_xy[None, :], axis=1) <= self.nav.max_stride_m)
-        return xy[near], window[ii[near], jj[near]].astype(float)
+        xy, score = graspable_cells_within(self.grasp, centre_xy, r)
+        near = np.linalg.norm(xy - np.asarray(foot_xy, float)[None, :2], axis=1) <= self.nav.max_stride_m
+        return xy[near], score[near]
+
+
+def graspable_cells_within(grasp: GraspCells, centre_xy: np.ndarray, radius_m: float
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 2) centres of the cells scoring at least the map's threshold within ``radius_m`` of ``centre_xy``,
+    and their scores (K,)."""
+    res = float(grasp.resolution_m)
+    x0, y0 = grasp.origin_m
+    nx, ny = grasp.scores.shape
+    c = np.asarray(centre_xy, float)
+    i0 = max(0, int(math.floor((c[0] - radius_m - x0) / res)))
+    i1 = min(nx, int(math.ceil((c[0] + radius_m - x0) / res)) + 1)
+    j0 = max(0, int(math.floor((c[1] - radius_m - y0) / res)))
+    j1 = min(ny, int(math.ceil((c[1] + radius_m - y0) / res)) + 1)
+    if i0 >= i1 or j0 >= j1:
+        return np.zeros((0, 2)), np.zeros(0)
+    window = np.asarray(grasp.scores[i0:i1, j0:j1])
+    ii, jj = np.nonzero(window >= grasp.threshold)
+    xy = np.column_stack([x0 + (ii + i0) * res, y0 + (jj + j0) * res])
+    near = np.linalg.norm(xy - c[None, :2], axis=1) <= radius_m
+    return xy[near], window[ii[near], jj[near]].astype(float)
 
 
 def best_graspable_near(grasp: GraspCells, xy_m: np.ndarray, radius_m: float, avoid_m: float
@@ -374,26 +382,14 @@ def best_graspable_near(grasp: GraspCells, xy_m: np.ndarray, radius_m: float, av
     """The graspable cell nearest ``xy_m`` within ``radius_m`` but farther than ``avoid_m`` from it (a
     foot's new hold after the old one crumbled: not the same rock face), best score first among the
     equally near; None when there is none."""
-    res = float(grasp.resolution_m)
-    x0, y0 = grasp.origin_m
-    nx, ny = grasp.scores.shape
-    i0 = max(0, int(math.floor((xy_m[0] - radius_m - x0) / res)))
-    i1 = min(nx, int(math.ceil((xy_m[0] + radius_m - x0) / res)) + 1)
-    j0 = max(0, int(math.floor((xy_m[1] - radius_m - y0) / res)))
-    j1 = min(ny, int(math.ceil((xy_m[1] + radius_m - y0) / res)) + 1)
-    if i0 >= i1 or j0 >= j1:
-        return None
-    window = np.asarray(grasp.scores[i0:i1, j0:j1])
-    ii, jj = np.nonzero(window >= grasp.threshold)
-    if len(ii) == 0:
-        return None
-    xy = np.column_stack([x0 + (ii + i0) * res, y0 + (jj + j0) * res])
+    xy, score = graspable_cells_within(grasp, xy_m, radius_m)
     d = np.linalg.norm(xy - np.asarray(xy_m, float)[None, :2], axis=1)
-    ok = (d <= radius_m) & (d > avoid_m)
+    ok = d > avoid_m
     if not ok.any():
         return None
-    k = np.flatnonzero(ok)[np.lexsort((-window[ii[ok], jj[ok]], np.round(d[ok] / res)))[0]]
-    return xy[k], float(window[ii[k], jj[k]])
+    res = float(grasp.resolution_m)
+    k = np.flatnonzero(ok)[np.lexsort((-score[ok], np.round(d[ok] / res)))[0]]
+    return xy[k], float(score[k])
 
 
 def _with_choice(plan: StepPlan, choice: FootholdChoice) -> StepPlan:

@@ -75,19 +75,18 @@ def _drain(lines: queue.Queue) -> str:
         out.append(line)
 
 
-@pytest.mark.timeout(2 * HANG_GUARD_S + RUN_HANG_GUARD_S + 60)
-def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding(tmp_path: Path):
-    config = tmp_path / "hubrobo_hardware_generous.toml"
-    config.write_text(GENEROUS_MARGINS.format(shipped=CONFIG_DIR / "hubrobo_hardware.toml"))
+def emulate_then_run(config: Path, emulate_args: list[str], run_args: list[str], run_timeout_s: float
+                     ) -> tuple[subprocess.CompletedProcess, str, int]:
+    """`hil emulate --config CONFIG --json EMULATE_ARGS` in its own process; once it prints its ports, `run
+    --config CONFIG --port ... --no-rt --json RUN_ARGS` against them; then the emulator is stopped (SIGINT).
+    Returns run's completed process, what the emulator said on stderr, and the emulator's exit code."""
     emulate = subprocess.Popen([sys.executable, "-m", "controller.cli", "hil", "emulate", "--config", str(config),
-                                "--json", "--sigma", "0"],
+                                "--json", *emulate_args],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stdout: queue.Queue = queue.Queue()
     stderr: queue.Queue = queue.Queue()
-    readers = [threading.Thread(target=_lines, args=(emulate.stdout, stdout), daemon=True),
-               threading.Thread(target=_lines, args=(emulate.stderr, stderr), daemon=True)]
-    for r in readers:
-        r.start()
+    for stream, into in ((emulate.stdout, stdout), (emulate.stderr, stderr)):
+        threading.Thread(target=_lines, args=(stream, into), daemon=True).start()
     try:
         try:
             line = stdout.get(timeout=HANG_GUARD_S)  # the ports, printed once the devices are served
@@ -97,8 +96,8 @@ def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding(tmp_path
         ports = json.loads(line)
         run = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config", str(config),
                               "--port", f"main={ports['dynamixel']}", "--port", f"imu={ports['imu']}",
-                              "--steps", "1", "--no-rt", "--json"],
-                             capture_output=True, text=True, timeout=RUN_HANG_GUARD_S)
+                              *run_args, "--no-rt", "--json"],
+                             capture_output=True, text=True, timeout=run_timeout_s)
     finally:
         emulate.send_signal(signal.SIGINT)
         try:
@@ -107,7 +106,19 @@ def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding(tmp_path
             os.kill(emulate.pid, signal.SIGKILL)
             emulate.wait(timeout=HANG_GUARD_S)
             raise
-    said = _drain(stderr)
+    return run, _drain(stderr), emulate.returncode
+
+
+def generous_config(tmp_path: Path) -> Path:
+    config = tmp_path / "hubrobo_hardware_generous.toml"
+    config.write_text(GENEROUS_MARGINS.format(shipped=CONFIG_DIR / "hubrobo_hardware.toml"))
+    return config
+
+
+@pytest.mark.timeout(2 * HANG_GUARD_S + RUN_HANG_GUARD_S + 60)
+def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding(tmp_path: Path):
+    run, said, emulate_code = emulate_then_run(generous_config(tmp_path), ["--sigma", "0"], ["--steps", "1"],
+                                               RUN_HANG_GUARD_S)
     summary = json.loads(run.stdout) if run.stdout.strip() else {}
     why = (run.stderr, summary.get("final_phase"), summary.get("hold_reason"), summary.get("grip_losses"))
     # the walk ends done (exit 0), or held with its reason (exit 3: through the emulator's wall-clock timing
@@ -116,7 +127,7 @@ def test_run_walks_one_step_on_hil_emulate_and_leaves_the_robot_holding(tmp_path
     assert summary["final_phase"] in ("done", "hold") and (summary["final_phase"] == "done") == (run.returncode == 0)
     assert summary["final_phase"] == "hold" or summary["steps_completed"] == 1, why
     assert summary["exit_state"]["dynamixel"].startswith("hold")
-    assert emulate.returncode == 0, said
+    assert emulate_code == 0, said
     expiries = re.search(r"(\d+) Bus Watchdog expiries", said)
     assert expiries is not None, said
     assert int(expiries.group(1)) == 0, said  # the host talked to every servo until it closed
@@ -131,34 +142,10 @@ def test_run_walks_to_a_goal_on_the_emulators_terrain_by_its_own_estimate(tmp_pa
 
     terrain = tmp_path / "ground.npy"
     fractal_heightmap(1.28, 0.005, 0.03, 0.5, 2).save(terrain)
-    config = tmp_path / "hubrobo_hardware_generous.toml"
-    config.write_text(GENEROUS_MARGINS.format(shipped=CONFIG_DIR / "hubrobo_hardware.toml"))
     start, goal = "0.02,-0.01,10", (0.1, 0.04)
-    emulate = subprocess.Popen([sys.executable, "-m", "controller.cli", "hil", "emulate", "--config", str(config),
-                                "--json", "--terrain", str(terrain), "--start", start],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    stdout: queue.Queue = queue.Queue()
-    stderr: queue.Queue = queue.Queue()
-    for stream, into in ((emulate.stdout, stdout), (emulate.stderr, stderr)):
-        threading.Thread(target=_lines, args=(stream, into), daemon=True).start()
-    try:
-        line = stdout.get(timeout=HANG_GUARD_S)
-        assert line, f"hil emulate ended before serving (exit {emulate.poll()})"
-        ports = json.loads(line)
-        run = subprocess.run([sys.executable, "-m", "controller.cli", "run", "--config", str(config),
-                              "--port", f"main={ports['dynamixel']}", "--port", f"imu={ports['imu']}",
-                              "--terrain", str(terrain), "--start", start, "--goal", f"{goal[0]},{goal[1]}",
-                              "--max-steps", "12", "--no-rt", "--json"],
-                             capture_output=True, text=True, timeout=2 * RUN_HANG_GUARD_S)
-    finally:
-        emulate.send_signal(signal.SIGINT)
-        try:
-            emulate.wait(timeout=HANG_GUARD_S)
-        except subprocess.TimeoutExpired:
-            os.kill(emulate.pid, signal.SIGKILL)
-            emulate.wait(timeout=HANG_GUARD_S)
-            raise
-    said = _drain(stderr)
+    run, said, _ = emulate_then_run(generous_config(tmp_path), ["--terrain", str(terrain), "--start", start],
+                                    ["--terrain", str(terrain), "--start", start, "--goal", f"{goal[0]},{goal[1]}",
+                                     "--max-steps", "12"], 2 * RUN_HANG_GUARD_S)
     summary = json.loads(run.stdout) if run.stdout.strip() else {}
     g = summary.get("goal") or {}
     assert g.get("judged_by") == "estimate", (run.stderr[-2000:], summary.get("hold_reason"))
