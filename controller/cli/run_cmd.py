@@ -141,13 +141,13 @@ def run(args: argparse.Namespace) -> int:
         setup = dataclasses.replace(setup, on_exit="torque_off")
     rate = args.rate or cfg.loop.rate_hz
     model = RobotModel(cfg.urdf_path)
-    ground = None
+    scanned = None  # the --terrain file's ground (controller.cli.terrain_args.WalkGround)
     terrain = None
     if args.terrain:
         from controller.cli.terrain_args import walk_ground
 
-        ground = walk_ground(cfg, args, goals=req.goals)
-        terrain = ground.height_map
+        scanned = walk_ground(cfg, args, goals=req.goals)
+        terrain = scanned.height_map
     maker = telemetry_maker(args, cfg)
     backend = HardwareBackend(setup)
     state = backend.open(1.0 / rate)  # checks every device; raises naming the first one that fails
@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)
         from controller.cli.terrain_args import footholds_graspable
 
-        grasp = ground.grasp if ground is not None and footholds_graspable(cfg) else None
+        grasp = scanned.grasp if scanned is not None and footholds_graspable(cfg) else None
         result = run_walk(cfg, backend, initial, planner_factory(args.planner, cfg, terrain, rate, goals=req.goals,
                                                                  grasp=grasp),
                           steps=steps, rate_hz=rate, paced=True, realtime_os=not args.no_rt,
@@ -186,8 +186,8 @@ def run(args: argparse.Namespace) -> int:
             keys.close()
         backend.close()  # leaves the actuators in the exit state (on_exit), on every path out
     summary = walk_summary(result, args.planner)
-    if ground is not None:
-        summary["terrain"] = ground.info
+    if scanned is not None:
+        summary["terrain"] = scanned.info
     if req.goals:  # a robot has no world's truth: its own estimate (legged odometry on the held feet) judges
         from controller.cli.goal_args import goal_summary
 

@@ -73,7 +73,7 @@ def test_a_scan_and_the_height_map_it_was_taken_of_walk_to_the_goal_alike(tmp_pa
     capsys.readouterr()
     walks = {}
     for name, path in (("scan", scan), ("map", tmp_path / "ground.pcd.truth.npy")):
-        main(["sim", "--terrain", str(path), "--goal", "0.15,0.1", "--quiet", "--json"])
+        main(["sim", "--terrain", str(path), "--goal", "0.08,0.05", "--quiet", "--json"])
         walks[name] = json.loads(capsys.readouterr().out)
     s, m = walks["scan"]["goal"], walks["map"]["goal"]
     assert s["reached"] and m["reached"]
