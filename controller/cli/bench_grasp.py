@@ -31,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sigma", type=float, default=0.03, help="fractal height std, m (default 0.03)")
     p.add_argument("--resolution", type=float, default=0.002, help="grid (and voxel) size, m (default 0.002)")
     p.add_argument("--size", type=float, default=1.0, help="side of the repeated map, m (default 1)")
+    p.add_argument("--no-scan", action="store_true",
+                   help="skip the large map's synthetic scan (read, gridded and scored as a walk would)")
     p.add_argument("--large-size", type=float, default=3.0,
                    help="side of the map whose memory is measured, m (default 3; 0 skips it)")
     p.set_defaults(func=run)
@@ -39,6 +41,37 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _rss_mb() -> float:
     """The process's peak resident set so far (ru_maxrss: kB on Linux), MB."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _scan_pipeline(hm, resolution_m: float) -> dict[str, Any]:
+    """A synthetic scan of ``hm`` (sim.scan_synth: 3 mm spacing, tilted 45 deg) written as a PCD and taken
+    through everything a walk does with a scan: read, framed, cleaned, gridded at 5 mm (the physics'),
+    gridded again at the score's resolution and scored. The peak RSS is the process's high-water mark after
+    it (this whole benchmark's, the large map's scoring included)."""
+    import tempfile
+    from pathlib import Path
+
+    from controller.ground.graspability import score_grid
+    from controller.ground.scanned import load_ground
+    from sim.scan_synth import synthetic_scan, write_pcd
+
+    x0, x1, y0, y1 = hm.extent_m
+    xyz = synthetic_scan(hm, [0.5 * (x0 + x1), y0 - 0.5, 2.0], 45.0, hole_fraction=0.01, spacing_m=0.003)
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "scan.pcd"
+        write_pcd(path, xyz, encoding="binary")
+        n = int(len(xyz))
+        del xyz
+        t0 = time.perf_counter()
+        ground = load_ground(path, 0.005)
+        t1 = time.perf_counter()
+        grid = ground.regrid(resolution_m)
+        t2 = time.perf_counter()
+        scored = score_grid(grid.z_m, grid.known, resolution_m, grid.origin_m)
+        t3 = time.perf_counter()
+    return {"points": n, "format": "pcd-binary", "load_s": t1 - t0, "regrid_s": t2 - t1, "score_s": t3 - t2,
+            "cells": int(scored.scores.size), "holes_fraction": ground.provenance.hole_fraction,
+            "peak_rss_mb": _rss_mb()}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -102,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
         result.update({"score_3m_s": score_big_s, "peak_rss_3m_mb": _rss_mb(), "rss_before_3m_mb": rss_before,
                        "traced_peak_3m_mb": traced_peak / 2 ** 20, "cells_3m": int(big_map.scores.size),
                        "graspable_fraction_3m": big_map.graspable_fraction})
+        del big_map
+        if not args.no_scan:
+            result["scan_3m"] = _scan_pipeline(big, args.resolution)
 
     def human(r: dict[str, Any]) -> str:
         s = r["score_1m_s"]
@@ -117,6 +153,12 @@ def run(args: argparse.Namespace) -> int:
             lines.append(f"  {r['large_size_m']:g} m map ({r['cells_3m']} cells): {r['score_3m_s']:.2f} s, peak RSS "
                          f"{r['peak_rss_3m_mb']:.0f} MB (before it {r['rss_before_3m_mb']:.0f} MB), arrays while "
                          f"scoring {r['traced_peak_3m_mb']:.0f} MB (tracemalloc)")
+        if "scan_3m" in r:
+            sc = r["scan_3m"]
+            lines.append(f"  a {r['large_size_m']:g} m scan of it ({sc['points']} points, {sc['format']}): read, "
+                         f"framed, cleaned and gridded at 5 mm in {sc['load_s']:.1f} s, gridded again at "
+                         f"{r['resolution_m'] * 1e3:g} mm in {sc['regrid_s']:.1f} s, scored in {sc['score_s']:.1f} s; "
+                         f"peak RSS {sc['peak_rss_mb']:.0f} MB")
         return "\n".join(lines)
 
     emit(result, args.json, human)

@@ -239,9 +239,14 @@ class Navigator:
             targets = targets + fix * np.minimum(1.0, nav.centroid_fix_m / np.maximum(norm, 1e-12))
         previous = self._limb_of_step.get(step - 1)
         toward = d / dist if (self.grasp is not None and dist > nav.lead_m) else None
-        options = self._options(feet, targets, previous, toward)
-        if not options and toward is not None:
-            options = self._sparse_options(feet, targets, previous, toward)
+        if self.grasp is not None and final and dist <= nav.lead_m:
+            # the last few centimetres on discrete holds: one objective, the stance's own pose error (two, the
+            # feet's targets and the pose, would hand a foot back and forth between two holds)
+            options = self._pose_options(feet, goal, previous, targets)
+        else:
+            options = self._options(feet, targets, previous, toward)
+            if not options and toward is not None:
+                options = self._sparse_options(feet, targets, previous, toward)
         if not options and st.reached:
             raise GoalReached(f"goal reached: base {st.error_m * 1e3:.1f} mm from it{yaw_note} (no step brings it nearer)")
         if not options:
@@ -303,12 +308,9 @@ class Navigator:
             ok = gain >= nav.min_gain_m
             if toward is not None:
                 ok &= (xy - p[None, :]) @ toward >= 0.0
-            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:nav.max_tries]:
+            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:4 * nav.max_tries]:
                 out.append((float(gain[k]), i, xy[k], None if score is None else float(score[k])))
-        fresh = [o for o in out if self.limbs[o[1]] != previous]
-        rest = [o for o in out if self.limbs[o[1]] == previous]
-        key = lambda o: (-o[0], o[1])  # noqa: E731 - best gain first, ties in limb order
-        return sorted(fresh, key=key) + sorted(rest, key=key)
+        return _ranked(out, self.limbs, previous)
 
     def _sparse_options(self, feet: np.ndarray, targets: np.ndarray, previous: str | None, toward: np.ndarray
                         ) -> list[tuple[float, int, np.ndarray, float | None]]:
@@ -326,12 +328,41 @@ class Navigator:
             gain = (xy - p[None, :]) @ toward
             ok = (gain >= nav.min_gain_m) & (np.linalg.norm(xy - targets[i][None, :], axis=1)
                                              <= nav.search_radius_m + nav.max_stride_m)
-            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:nav.max_tries]:
+            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:4 * nav.max_tries]:
                 out.append((float(gain[k]), i, xy[k], float(score[k])))
-        fresh = [o for o in out if self.limbs[o[1]] != previous]
-        rest = [o for o in out if self.limbs[o[1]] == previous]
-        key = lambda o: (-o[0], o[1])  # noqa: E731
-        return sorted(fresh, key=key) + sorted(rest, key=key)
+        return _ranked(out, self.limbs, previous)
+
+    def _pose_options(self, feet: np.ndarray, goal: Goal, previous: str | None, targets: np.ndarray
+                      ) -> list[tuple[float, int, np.ndarray, float | None]]:
+        """The last few centimetres to the goal on graspable holds: the cell within a stride, and within
+        ``search_radius_m`` + ``centroid_fix_m`` of the foot's target (the stance stays one the limbs can
+        hold), that brings the stance itself nearest the goal, judged as the base would stand on it (its
+        centroid against the goal in tolerances, its feet's yaw against the goal's in yaw tolerances); the
+        gain is that pose error's fall, in metres of the position tolerance."""
+        nav = self.nav
+        xy_all = feet[:, :2]
+
+        def cost(f: np.ndarray) -> float:
+            c = float(np.linalg.norm(f.mean(axis=0) - goal.xy_m)) / nav.tolerance_m
+            if goal.yaw_deg is not None:
+                yaw = feet_yaw_rad(f, self.nominal)
+                c += abs(math.degrees(wrap_rad(yaw - math.radians(goal.yaw_deg)))) / nav.yaw_tolerance_deg
+            return c
+
+        before = cost(xy_all)
+        out: list[tuple[float, int, np.ndarray, float | None]] = []
+        for i in range(len(self.limbs)):
+            p = feet[i, :2]
+            xy, score = self._graspable_within(p, nav.max_stride_m, p)
+            keep = np.linalg.norm(xy - targets[i][None, :], axis=1) <= nav.search_radius_m + nav.centroid_fix_m
+            xy, score = xy[keep], score[keep]
+            for k in range(len(xy)):
+                f = xy_all.copy()
+                f[i] = xy[k]
+                gain = (before - cost(f)) * nav.tolerance_m
+                if gain >= nav.min_gain_m * 0.25:
+                    out.append((gain, i, xy[k], float(score[k])))
+        return _ranked(out, self.limbs, previous)
 
     def _candidates(self, foot_xy: np.ndarray, target_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Footholds (K, 2) for a foot at ``foot_xy`` aiming at ``target_xy``, and their scores."""
@@ -354,6 +385,21 @@ class Navigator:
         xy, score = graspable_cells_within(self.grasp, centre_xy, r)
         near = np.linalg.norm(xy - np.asarray(foot_xy, float)[None, :2], axis=1) <= self.nav.max_stride_m
         return xy[near], score[near]
+
+
+DISTINCT_M = 0.01  # candidates of one limb closer than this are one hold: only the best of them is tried
+
+
+def _ranked(options: list, limbs: tuple[str, ...], previous: str | None) -> list:
+    """Options (gain, limb index, xy, score) best first, ties in limb order; those of the limb that swung last
+    after all the others; of a limb's candidates within DISTINCT_M of a better one, only the better (the
+    choices tried are distinct holds, not six cells of one rock that all fail alike)."""
+    key = lambda o: (-o[0], o[1])  # noqa: E731
+    kept: list = []
+    for o in sorted(options, key=key):
+        if all(k[1] != o[1] or float(np.linalg.norm(k[2] - o[2])) >= DISTINCT_M for k in kept):
+            kept.append(o)
+    return [o for o in kept if limbs[o[1]] != previous] + [o for o in kept if limbs[o[1]] == previous]
 
 
 def graspable_cells_within(grasp: GraspCells, centre_xy: np.ndarray, radius_m: float
