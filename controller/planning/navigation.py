@@ -187,6 +187,7 @@ class Navigator:
         self._manipulability = manipulability
         self.goal_index = 0
         self._limb_of_step: dict[int, str] = {}
+        self._left: dict[int, np.ndarray] = {}  # limb index -> the hold it left on its last step
 
     # ------------------------------------------------------------------ status
     def status(self, base_pos_m: np.ndarray, base_quat_xyzw: np.ndarray) -> GoalStatus:
@@ -239,14 +240,12 @@ class Navigator:
             targets = targets + fix * np.minimum(1.0, nav.centroid_fix_m / np.maximum(norm, 1e-12))
         previous = self._limb_of_step.get(step - 1)
         toward = d / dist if (self.grasp is not None and dist > nav.lead_m) else None
-        if self.grasp is not None and final and dist <= nav.lead_m:
-            # the last few centimetres on discrete holds: one objective, the stance's own pose error (two, the
-            # feet's targets and the pose, would hand a foot back and forth between two holds)
+        options = self._options(feet, targets, previous, toward)
+        if not options and toward is not None:
+            options = self._sparse_options(feet, targets, previous, toward)
+        if not options and self.grasp is not None and final and dist <= 2.0 * nav.max_stride_m:
             options = self._pose_options(feet, goal, previous, targets)
-        else:
-            options = self._options(feet, targets, previous, toward)
-            if not options and toward is not None:
-                options = self._sparse_options(feet, targets, previous, toward)
+        options = [o for o in options if not self._returns(o[1], o[2])]
         if not options and st.reached:
             raise GoalReached(f"goal reached: base {st.error_m * 1e3:.1f} mm from it{yaw_note} (no step brings it nearer)")
         if not options:
@@ -270,6 +269,7 @@ class Navigator:
                 rejected.append(f"{limb} at {np.round(xy, 3).tolist()}: {why}")
                 continue
             self._limb_of_step[step] = limb
+            self._left[i] = feet[i, :2].copy()  # the hold this foot leaves: it does not come straight back
             choice = FootholdChoice(limb=limb, foothold_xy_m=(float(xy[0]), float(xy[1])),
                                     target_xy_m=(float(targets[i, 0]), float(targets[i, 1])), gain_m=float(gain),
                                     score=score, candidates=len(options), tried=k + 1, goal_index=st.goal_index,
@@ -308,7 +308,7 @@ class Navigator:
             ok = gain >= nav.min_gain_m
             if toward is not None:
                 ok &= (xy - p[None, :]) @ toward >= 0.0
-            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:4 * nav.max_tries]:
+            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:nav.max_tries]:
                 out.append((float(gain[k]), i, xy[k], None if score is None else float(score[k])))
         return _ranked(out, self.limbs, previous)
 
@@ -328,41 +328,47 @@ class Navigator:
             gain = (xy - p[None, :]) @ toward
             ok = (gain >= nav.min_gain_m) & (np.linalg.norm(xy - targets[i][None, :], axis=1)
                                              <= nav.search_radius_m + nav.max_stride_m)
-            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:4 * nav.max_tries]:
+            for k in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:nav.max_tries]:
                 out.append((float(gain[k]), i, xy[k], float(score[k])))
         return _ranked(out, self.limbs, previous)
 
     def _pose_options(self, feet: np.ndarray, goal: Goal, previous: str | None, targets: np.ndarray
                       ) -> list[tuple[float, int, np.ndarray, float | None]]:
-        """The last few centimetres to the goal on graspable holds: the cell within a stride, and within
-        ``search_radius_m`` + ``centroid_fix_m`` of the foot's target (the stance stays one the limbs can
-        hold), that brings the stance itself nearest the goal, judged as the base would stand on it (its
-        centroid against the goal in tolerances, its feet's yaw against the goal's in yaw tolerances); the
-        gain is that pose error's fall, in metres of the position tolerance."""
+        """Near the last goal on graspable holds, where no hold brings a foot nearer its target: the cell
+        within a stride, and within ``search_radius_m`` + ``centroid_fix_m`` of the foot's target (a stance
+        the limbs can hold), that brings the stance itself nearest the goal (:meth:`_pose_cost`, as the
+        base would stand on it); the gain is that pose error's fall, in metres of the position tolerance."""
         nav = self.nav
         xy_all = feet[:, :2]
-
-        def cost(f: np.ndarray) -> float:
-            c = float(np.linalg.norm(f.mean(axis=0) - goal.xy_m)) / nav.tolerance_m
-            if goal.yaw_deg is not None:
-                yaw = feet_yaw_rad(f, self.nominal)
-                c += abs(math.degrees(wrap_rad(yaw - math.radians(goal.yaw_deg)))) / nav.yaw_tolerance_deg
-            return c
-
-        before = cost(xy_all)
+        before = self._pose_cost(xy_all, goal)
         out: list[tuple[float, int, np.ndarray, float | None]] = []
         for i in range(len(self.limbs)):
             p = feet[i, :2]
             xy, score = self._graspable_within(p, nav.max_stride_m, p)
+            # the foot no farther from its target than it stands (and so within reach of the stance)
             keep = np.linalg.norm(xy - targets[i][None, :], axis=1) <= nav.search_radius_m + nav.centroid_fix_m
             xy, score = xy[keep], score[keep]
             for k in range(len(xy)):
-                f = xy_all.copy()
-                f[i] = xy[k]
-                gain = (before - cost(f)) * nav.tolerance_m
+                gain = (before - self._pose_cost(_moved(xy_all, i, xy[k]), goal)) * nav.tolerance_m
                 if gain >= nav.min_gain_m * 0.25:
                     out.append((gain, i, xy[k], float(score[k])))
-        return _ranked(out, self.limbs, previous)
+        return _ranked(out, self.limbs, previous, distinct=True)
+
+    def _returns(self, i: int, xy: np.ndarray) -> bool:
+        """Whether foot ``i`` would step back onto the hold it left on its last step (two objectives, or two
+        holds of equal worth, would otherwise hand it back and forth)."""
+        left = self._left.get(i)
+        return left is not None and float(np.linalg.norm(np.asarray(xy, float) - left)) < DISTINCT_M
+
+    def _pose_cost(self, feet_xy: np.ndarray, goal: Goal) -> float:
+        """How far the stance on these feet stands from the goal: its centroid's distance in position
+        tolerances, plus (a goal with a yaw) its feet's yaw error in yaw tolerances."""
+        nav = self.nav
+        c = float(np.linalg.norm(feet_xy.mean(axis=0) - goal.xy_m)) / nav.tolerance_m
+        if goal.yaw_deg is not None:
+            yaw = feet_yaw_rad(feet_xy, self.nominal)
+            c += abs(math.degrees(wrap_rad(yaw - math.radians(goal.yaw_deg)))) / nav.yaw_tolerance_deg
+        return c
 
     def _candidates(self, foot_xy: np.ndarray, target_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Footholds (K, 2) for a foot at ``foot_xy`` aiming at ``target_xy``, and their scores."""
@@ -390,14 +396,15 @@ class Navigator:
 DISTINCT_M = 0.01  # candidates of one limb closer than this are one hold: only the best of them is tried
 
 
-def _ranked(options: list, limbs: tuple[str, ...], previous: str | None) -> list:
+def _ranked(options: list, limbs: tuple[str, ...], previous: str | None, distinct: bool = False) -> list:
     """Options (gain, limb index, xy, score) best first, ties in limb order; those of the limb that swung last
-    after all the others; of a limb's candidates within DISTINCT_M of a better one, only the better (the
-    choices tried are distinct holds, not six cells of one rock that all fail alike)."""
+    after all the others. ``distinct``: of a limb's candidates within DISTINCT_M of a better one, only the
+    better (near the goal the choices tried are distinct holds, not six cells of one rock that all fail
+    alike; on the way there the next cell of the same rock is the next best, as measured in the walks)."""
     key = lambda o: (-o[0], o[1])  # noqa: E731
     kept: list = []
     for o in sorted(options, key=key):
-        if all(k[1] != o[1] or float(np.linalg.norm(k[2] - o[2])) >= DISTINCT_M for k in kept):
+        if not distinct or all(k[1] != o[1] or float(np.linalg.norm(k[2] - o[2])) >= DISTINCT_M for k in kept):
             kept.append(o)
     return [o for o in kept if limbs[o[1]] != previous] + [o for o in kept if limbs[o[1]] == previous]
 
@@ -436,6 +443,13 @@ def best_graspable_near(grasp: GraspCells, xy_m: np.ndarray, radius_m: float, av
     res = float(grasp.resolution_m)
     k = np.flatnonzero(ok)[np.lexsort((-score[ok], np.round(d[ok] / res)))[0]]
     return xy[k], float(score[k])
+
+
+def _moved(feet_xy: np.ndarray, i: int, xy: np.ndarray) -> np.ndarray:
+    """The feet with foot ``i`` at ``xy``."""
+    f = np.array(feet_xy, dtype=float)
+    f[i] = xy
+    return f
 
 
 def _with_choice(plan: StepPlan, choice: FootholdChoice) -> StepPlan:
