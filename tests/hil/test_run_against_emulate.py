@@ -153,6 +153,7 @@ def test_run_walks_to_a_goal_on_the_emulators_terrain_by_its_own_estimate(tmp_pa
     g = summary.get("goal") or {}
     assert g.get("judged_by") == "estimate", (run.stderr[-2000:], summary.get("hold_reason"))
     assert g["reached"] and run.returncode == 0, (g, summary.get("hold_reason"))
+    assert summary["terrain"]["source"] == "file" and summary["terrain"]["provenance"]["format"] == "npy"
     world = re.search(r"world: base at \(([-\d.]+), ([-\d.]+)\) m", said)
     assert world, said
     world_error = ((float(world.group(1)) - goal[0]) ** 2 + (float(world.group(2)) - goal[1]) ** 2) ** 0.5
