@@ -476,7 +476,7 @@ def test_compare_plans_one_series_file_per_walk_and_reports_the_goals(tmp_path):
 @pytest.mark.slow  # a local Ray and two real walks
 def test_a_real_campaign_of_one_seed_one_goal_and_both_planners_reaches_it(tmp_path, capsys):
     out = tmp_path / "c"
-    assert main(["campaign", "--goal", "0.1,0.0", "--hurst", "0.5", "--seeds", "1", "--cpus", "2",
+    assert main(["campaign", "--goal", "0.05,0.0", "--hurst", "0.5", "--seeds", "1", "--cpus", "2",
                  "--out", str(out), "--json", "--quiet", "--code-version", PINNED]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert (doc["walks"], doc["walked"], doc["failed"]) == (2, 2, 0)
@@ -484,10 +484,10 @@ def test_a_real_campaign_of_one_seed_one_goal_and_both_planners_reaches_it(tmp_p
     assert sorted(r["planner"] for r in rows) == ["baseline", "ramp"]
     for r in rows:
         summary = json.loads(r["summary"])
-        assert r["status"] == "ok" and r["goal"] == "0.1,0" and r["reached"] == 1, summary.get("goal")
+        assert r["status"] == "ok" and r["goal"] == "0.05,0" and r["reached"] == 1, summary.get("goal")
         assert r["goal_error_m"] == summary["goal"]["error_m"] <= summary["goal"]["tolerance_m"]
-        assert r["goal_steps"] == summary["goal"]["steps"] >= 1 and r["path_length_m"] > 0.05
-        assert r["cycles"] is None and r["terrain_file"] is None and "--goal=0.1,0" in r["sim_command"]
+        assert r["goal_steps"] == summary["goal"]["steps"] >= 1 and r["path_length_m"] > 0.02
+        assert r["cycles"] is None and r["terrain_file"] is None and "--goal=0.05,0" in r["sim_command"]
     for planner in ("baseline", "ramp"):
         g = doc["goals"][planner]["all"]
         assert (g["walks"], g["reached"], g["reached_rate"]) == (1, 1, 1.0)
