@@ -27,10 +27,11 @@ from controller.cli.campaign.faults import (NO_FAULT, draw_faults, fault_seed, p
                                             walk_span_s)
 from controller.cli.campaign.grid import build_grid, point_key
 from controller.cli.campaign.report import ending_rates, false_losses_fault_free, render_markdown, wilson
-from controller.cli.campaign.store import RESULTS_FILE, Store, _WALK_COLUMNS, walk_ending
+from controller.cli.campaign.store import RESULTS_FILE, Store, walk_ending
 from controller.cli.campaign.walk import sim_args, walk_entry
 from controller.cli.fault_args import WORLD_KINDS
 from controller.config import DEFAULT_CONFIG, load_config
+from tests.controller.campaign_files import old_results_file
 from controller.robot.describe import LIMBS
 
 PINNED = "test-pinned"  # --code-version: the rows' key does not move when someone edits the checkout mid-test
@@ -256,18 +257,8 @@ def test_the_stored_row_holds_the_ending_and_the_faults(tmp_path):
 
 def test_a_results_file_from_before_the_ending_columns_gains_them_and_its_rows_are_kept(tmp_path):
     path = tmp_path / RESULTS_FILE
-    db = sqlite3.connect(path)
-    cols = ", ".join(f"{n} {t}" for n, t in _WALK_COLUMNS)
-    db.execute(f"CREATE TABLE walks (id INTEGER PRIMARY KEY, {cols})")
-    db.execute("CREATE TABLE campaigns (id INTEGER PRIMARY KEY, started_at TEXT, finished_at TEXT, command TEXT, "
-               "engine TEXT, address TEXT, cpus INTEGER, code_version TEXT, git_describe TEXT, config TEXT, "
-               "walks INTEGER, walked INTEGER, failed INTEGER, wall_s REAL, interrupted INTEGER)")
-    db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
-    db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
-    db.execute("INSERT INTO walks (point_key, config_hash, code_version, status, planner, hurst, final_phase) "
-               "VALUES ('{}', 'h', 'old', 'ok', 'ramp', 0.8, 'hold')")
-    db.commit()
-    db.close()
+    old_results_file(path, row=dict(point_key="{}", config_hash="h", code_version="old", status="ok", planner="ramp",
+                                    hurst=0.8, final_phase="hold"))
     store = Store(path)
     try:
         (old,) = store.rows()

@@ -26,9 +26,10 @@ from controller.cli import build_parser, join_signed_values, main
 from controller.cli.campaign.goals import parse_goal, parse_goal_axis, parse_start, parse_terrain_axis
 from controller.cli.campaign.grid import build_grid, point_key
 from controller.cli.campaign.report import goal_rates, rates, render_markdown, wilson
-from controller.cli.campaign.store import _ADDED_WALK_COLUMNS, _WALK_COLUMNS, RESULTS_FILE, Store, goal_columns
+from controller.cli.campaign.store import _ADDED_WALK_COLUMNS, RESULTS_FILE, Store, goal_columns
 from controller.cli.campaign.walk import sim_args, walk_entry
 from controller.config import DEFAULT_CONFIG
+from tests.controller.campaign_files import old_results_file
 
 PINNED = "test-pinned"  # --code-version: the rows' key does not move when someone edits the checkout mid-test
 GOAL_COLUMNS = ("goal", "reached", "goal_error_m", "goal_steps", "goal_time_s", "path_length_m", "terrain_file",
@@ -112,7 +113,7 @@ def test_a_bad_terrain_file_is_one_clear_line_before_any_walk(tmp_path, capsys):
         (["--terrain", str(tmp_path / "bad.npy")], "cannot read it as a .npy height map"),
         (["--terrain", str(flat), "--seeds", "1-3", "--hurst", "0.5"],
          "--terrain: --seeds, --hurst describe the generated fractal terrain and do not apply to a terrain file"),
-        (["--terrain", str(flat), "--goal", "0.7,0"], f"--goal 0.7,0: off the map"),
+        (["--terrain", str(flat), "--goal", "0.7,0"], "--goal 0.7,0: off the map"),
     ]
     for command in ("campaign", "compare"):
         for flags, message in cases:
@@ -249,19 +250,9 @@ def test_the_goal_columns_of_a_summary_alone_and_of_a_walk_without_a_goal():
 
 def test_an_older_results_file_gains_the_goal_columns_and_keeps_its_rows(tmp_path):
     path = tmp_path / RESULTS_FILE
-    before_goals = [c for c in _ADDED_WALK_COLUMNS if c[0] not in GOAL_COLUMNS]
-    db = sqlite3.connect(path)
-    cols = ", ".join(f"{n} {t}" for n, t in _WALK_COLUMNS + tuple(before_goals))
-    db.execute(f"CREATE TABLE walks (id INTEGER PRIMARY KEY, {cols})")
-    db.execute("CREATE TABLE campaigns (id INTEGER PRIMARY KEY, started_at TEXT, finished_at TEXT, command TEXT, "
-               "engine TEXT, address TEXT, cpus INTEGER, code_version TEXT, git_describe TEXT, config TEXT, "
-               "walks INTEGER, walked INTEGER, failed INTEGER, wall_s REAL, interrupted INTEGER)")
-    db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
-    db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
-    db.execute("INSERT INTO walks (point_key, config_hash, code_version, status, planner, hurst, cycles, "
-               "final_phase, ending) VALUES ('{}', 'h', 'old', 'ok', 'ramp', 0.8, 1, 'done', 'done')")
-    db.commit()
-    db.close()
+    before_goals = tuple(c for c in _ADDED_WALK_COLUMNS if c[0] not in GOAL_COLUMNS)
+    old_results_file(path, before_goals, dict(point_key="{}", config_hash="h", code_version="old", status="ok",
+                                              planner="ramp", hurst=0.8, cycles=1, final_phase="done", ending="done"))
     store = Store(path)
     try:
         (old,) = store.rows()

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from tests.controller.telemetry.rrd import values
+
 from controller.ground.graspability import GraspMap
 from controller.ground.gripper import GripperGeometry
 from controller.planning.navigation import FootholdChoice, Goal
@@ -74,15 +76,6 @@ def read(path: Path) -> tuple[dict[str, list], dict[str, list]]:
     for c in RrdReader(path).stream().to_chunks():
         (static if c.is_static else temporal)[str(c.entity_path)].append(c)
     return static, temporal
-
-
-def values(chunks, name: str) -> list:
-    out = []
-    for c in chunks:
-        b = c.to_record_batch()
-        if name in b.schema.names:
-            out.extend(b.column(name).to_pylist())
-    return out
 
 
 def by_tick(chunks, name: str, timeline: str = "tick") -> list:

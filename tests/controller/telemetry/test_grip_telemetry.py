@@ -10,6 +10,8 @@ from collections import defaultdict
 import pytest
 from rerun.chunk import RrdReader
 
+from tests.controller.telemetry.rrd import values
+
 from controller.cli.fault_args import add_fault_args
 from controller.cli.sim_cmd import add_sim_args, simulate
 from controller.config import load_config
@@ -36,15 +38,6 @@ def recording(tmp_path_factory):
         if not c.is_static:
             chunks[c.entity_path].append(c)
     return summary, chunks
-
-
-def values(chunks, name: str) -> list:
-    out = []
-    for c in chunks:
-        b = c.to_record_batch()
-        if name in b.schema.names:
-            out.extend(b.column(name).to_pylist())
-    return out
 
 
 def test_every_foot_has_its_estimated_pull_and_its_true_hold_against_the_holding_limit(recording):
