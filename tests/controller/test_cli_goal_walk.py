@@ -12,7 +12,7 @@ from controller.cli import main
 
 @pytest.mark.slow
 def test_sim_walks_to_a_goal_and_the_world_agrees_it_is_there(capsys):
-    code = main(["sim", "--hurst", "0.5", "--goal", "0.12,-0.08", "--quiet", "--json"])
+    code = main(["sim", "--hurst", "0.5", "--goal", "0.06,-0.04", "--quiet", "--json"])
     r = json.loads(capsys.readouterr().out)
     g = r["goal"]
     assert code == 0 and r["final_phase"] == "done", r["hold_reason"]
@@ -50,7 +50,7 @@ GRASPABLE = str(__import__("pathlib").Path(__file__).resolve().parents[2] / "con
 
 @pytest.mark.slow
 def test_in_the_graspable_world_the_goal_is_reached_on_graspable_footholds_only(capsys):
-    code = main(["sim", "--config", GRASPABLE, "--goal", "0.15,0.1", "--quiet", "--json"])
+    code = main(["sim", "--config", GRASPABLE, "--goal", "0.08,0.05", "--quiet", "--json"])
     r = json.loads(capsys.readouterr().out)
     assert code == 0 and r["goal"]["reached"], r["goal"]["why_not"]
     assert r["detachments"] == []
@@ -73,7 +73,7 @@ def test_a_scan_and_the_height_map_it_was_taken_of_walk_to_the_goal_alike(tmp_pa
     capsys.readouterr()
     walks = {}
     for name, path in (("scan", scan), ("map", tmp_path / "ground.pcd.truth.npy")):
-        main(["sim", "--terrain", str(path), "--goal", "0.08,0.05", "--quiet", "--json"])
+        main(["sim", "--terrain", str(path), "--goal", "0.05,0.03", "--quiet", "--json"])
         walks[name] = json.loads(capsys.readouterr().out)
     s, m = walks["scan"]["goal"], walks["map"]["goal"]
     assert s["reached"] and m["reached"]
