@@ -128,6 +128,12 @@ def goal_summary(req: GoalRequest, tolerance_m: float, yaw_tolerance_deg: float,
             "why_not": why}
 
 
+def end_reason(controller: Any, summary: dict[str, Any]) -> str:
+    """Why the walk ended: the hold's reason, else the gait's last transition's cause ("goal reached: ...")."""
+    t = controller.machine.transitions
+    return summary["hold_reason"] or (t[-1].cause if t else "")
+
+
 def goal_lines(r: dict[str, Any]) -> list[str]:
     """The human summary's lines for a goal-directed walk."""
     g = r.get("goal")

@@ -189,14 +189,14 @@ def run(args: argparse.Namespace) -> int:
     if scanned is not None:
         summary["terrain"] = scanned.info
     if req.goals:  # a robot has no world's truth: its own estimate (legged odometry on the held feet) judges
-        from controller.cli.goal_args import goal_summary
+        from controller.cli.goal_args import end_reason, goal_summary
 
         c = result.controller
         summary["goal"] = goal_summary(
             req, cfg.gait.goal_tolerance_m, cfg.gait.goal_yaw_tolerance_deg, truth_pos_m=None, truth_quat_xyzw=None,
             estimate=c.plan.end if c.plan is not None else c.initial, steps=summary["steps_completed"],
             path_length_m=None, time_s=summary["walking_time_s"], final_phase=summary["final_phase"],
-            reason=summary["hold_reason"] or (c.machine.transitions[-1].cause if c.machine.transitions else ""))
+            reason=end_reason(c, summary))
     summary["exit_state"] = dict(backend.exit_state)
     health = backend.health()
     summary["devices"] = {name: dataclasses.asdict(h) for name, h in health.items()}

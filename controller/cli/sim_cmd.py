@@ -212,7 +212,7 @@ def start_summary(spawn: Any) -> dict[str, Any]:
 
 def walk_goal_summary(cfg: Any, req: Any, result: Any, summary: dict[str, Any], truth: Any) -> dict[str, Any]:
     """The ``goal`` block of a sim or hil walk: the world's truth judges, the controller's estimate beside it."""
-    from controller.cli.goal_args import goal_summary
+    from controller.cli.goal_args import end_reason, goal_summary
 
     c = result.controller
     latest = truth.latest
@@ -222,7 +222,7 @@ def walk_goal_summary(cfg: Any, req: Any, result: Any, summary: dict[str, Any], 
                         estimate=estimate, steps=summary["steps_completed"],
                         path_length_m=truth.summary().path_length_m, time_s=summary["walking_time_s"],
                         final_phase=summary["final_phase"],
-                        reason=summary["hold_reason"] or (c.machine.transitions[-1].cause if c.machine.transitions else ""))
+                        reason=end_reason(c, summary))
 
 
 def truth_summary(cfg: Any, args: argparse.Namespace, steps: int, walking_s: float, ground_truth: Any,

@@ -62,25 +62,10 @@ def grasp_map_of(cfg: Any, height_map: Any, known: np.ndarray | None, key: str, 
     gripper = g.gripper()
 
     def compute():
-        if regrid is not None:
-            grid = regrid(g.resolution_m)
-            z, kn, origin = grid.z_m, grid.known, grid.origin_m
-        else:
-            x0, x1, y0, y1 = height_map.extent_m
-            res = g.resolution_m
-            xs = x0 + res * np.arange(int(np.floor((x1 - x0) / res + 1e-9)) + 1)
-            ys = y0 + res * np.arange(int(np.floor((y1 - y0) / res + 1e-9)) + 1)
-            X, Y = np.meshgrid(xs, ys, indexing="ij")
-            z = np.asarray(height_map.height(X, Y), dtype=float)
-            kn = np.ones(z.shape, bool)
-            if known is not None:
-                ix = np.clip(np.rint((X - height_map.origin_m[0]) / height_map.resolution_m).astype(int), 0,
-                             known.shape[0] - 1)
-                iy = np.clip(np.rint((Y - height_map.origin_m[1]) / height_map.resolution_m).astype(int), 0,
-                             known.shape[1] - 1)
-                kn = known[ix, iy]
-            origin = (float(x0), float(y0))
-        return score_grid(z, kn, g.resolution_m, origin, gripper, g.threshold)
+        from controller.ground.scanned import resample
+
+        grid = regrid(g.resolution_m) if regrid is not None else resample(height_map, known, g.resolution_m)
+        return score_grid(grid.z_m, grid.known, g.resolution_m, grid.origin_m, gripper, g.threshold)
 
     if not g.cache:
         return compute()

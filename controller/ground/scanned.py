@@ -82,23 +82,31 @@ class ScannedGround:
             raise TerrainError(f"regrid: resolution must be > 0 m, got {resolution_m!r}")
         if self.provenance.format != NPY_FORMAT:
             return grid_points(self.points_terrain_m, res)
-        hm = self.height_map
-        x_min, x_max, y_min, y_max = hm.extent_m
-        nx = int(np.floor((x_max - x_min) / res + 1e-9)) + 1
-        ny = int(np.floor((y_max - y_min) / res + 1e-9)) + 1
-        if nx < 2 or ny < 2:
-            raise TerrainError(f"regrid: {res} m is coarser than the map's extent allows (need 2 cells a side)")
-        gx, gy = np.meshgrid(x_min + res * np.arange(nx), y_min + res * np.arange(ny), indexing="ij")
-        z = hm.height(gx, gy)
-        src_nx, src_ny = self.known.shape
-        ix = np.clip(np.rint((gx - hm.origin_m[0]) / hm.resolution_m).astype(int), 0, src_nx - 1)
-        iy = np.clip(np.rint((gy - hm.origin_m[1]) / hm.resolution_m).astype(int), 0, src_ny - 1)
-        return Gridded(z, self.known[ix, iy], (x_min, y_min), res)
+        return resample(self.height_map, self.known, res)
 
     def summary(self) -> dict:
         """JSON-able: the frame, the provenance, the stage times and the kept point count."""
         return {"frame": self.frame.as_dict(), "provenance": self.provenance.as_dict(),
                 "stages_s": dict(self.stages_s), "points_kept": int(len(self.points_terrain_m))}
+
+
+def resample(hm: HeightMap, known: np.ndarray | None, resolution_m: float) -> Gridded:
+    """``hm`` resampled bilinearly at ``resolution_m`` over its extent; a cell is known when the source cell
+    nearest to it is (``known`` of ``hm``'s shape; None: every cell)."""
+    res = float(resolution_m)
+    x_min, x_max, y_min, y_max = hm.extent_m
+    nx = int(np.floor((x_max - x_min) / res + 1e-9)) + 1
+    ny = int(np.floor((y_max - y_min) / res + 1e-9)) + 1
+    if nx < 2 or ny < 2:
+        raise TerrainError(f"regrid: {res} m is coarser than the map's extent allows (need 2 cells a side)")
+    gx, gy = np.meshgrid(x_min + res * np.arange(nx), y_min + res * np.arange(ny), indexing="ij")
+    z = np.asarray(hm.height(gx, gy), dtype=float)
+    if known is None:
+        return Gridded(z, np.ones(z.shape, bool), (float(x_min), float(y_min)), res)
+    src_nx, src_ny = known.shape
+    ix = np.clip(np.rint((gx - hm.origin_m[0]) / hm.resolution_m).astype(int), 0, src_nx - 1)
+    iy = np.clip(np.rint((gy - hm.origin_m[1]) / hm.resolution_m).astype(int), 0, src_ny - 1)
+    return Gridded(z, known[ix, iy], (float(x_min), float(y_min)), res)
 
 
 def load_ground(path: Path | str, resolution_m: float = 0.005) -> ScannedGround:
