@@ -163,8 +163,15 @@ def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, flo
 
 
 def angle_about_y(q: tuple[float, ...]) -> float:
-    """The angle (rad) of the rotation about y nearest ``q`` (x, y, z, w): its twist's."""
-    return 2.0 * math.atan2(q[1], q[3])
+    """The heading (rad) about the world's +y of a frame turned by ``q`` (x, y, z, w): the angle of its x axis
+    in the x-z plane, atan2(-x_z, x_x), whose rate is the frame's angular velocity about +y.
+
+    A frame of a planar link keeps its y axis along +-y, and its x axis in the plane. The angle of the
+    rotation's own twist about y (2 atan2(q_y, q_w)) is not this: a frame turned half a turn about z first
+    (the rear arm's, whose y axis is -y) has no twist about y at all, and that angle is then rounding noise.
+    """
+    x, y, z, w = q
+    return math.atan2(-2.0 * (x * z - w * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def twist_about_y(q: tuple[float, ...]) -> tuple[float, float, float, float]:

@@ -18,7 +18,7 @@ from controller.backend import Command, GripperCommand, GripperState
 from controller.config import CONFIG_DIR, AirTableConfig, config_from_table, load_config
 from controller.errors import ConfigError
 from controller.robot.describe import HUBROBO_LIMBS
-from sim.air_table import AirTable, PinchVerdict, approach_angle_deg, pinch_verdict, twist_about_y
+from sim.air_table import AirTable, PinchVerdict, angle_about_y, approach_angle_deg, pinch_verdict, twist_about_y
 from sim.world import SimError, World, WorldParams
 
 FOOT_X_M = 0.15  # HubRobo's stance with its feet on bars 0.10 m apart (2 x 0.15 = 3 spacings)
@@ -136,6 +136,26 @@ def test_the_twist_about_y_keeps_a_pitch_and_drops_a_roll_and_a_yaw():
     roll_yaw = p.getQuaternionFromEuler((0.3, 0.4, -0.2))
     t = twist_about_y(roll_yaw)
     assert t[0] == t[2] == 0.0 and math.hypot(t[1], t[3]) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("half_turn_about_z", [False, True], ids=["front arm's frame", "rear arm's frame"])
+@pytest.mark.parametrize("theta_rad", [-2.5, -0.3, 0.0, 0.4, 1.9])
+def test_a_turn_about_the_worlds_y_adds_itself_to_a_planar_frames_heading(half_turn_about_z, theta_rad):
+    """The heading a pinch's clamp holds is of the frame's x axis in the table's plane (read here from
+    scipy's rotation matrix), and its rate is the frame's angular velocity about +y. The rear arm's frames
+    are the front's turned half a turn about z (their y axis is -y): the rotation's twist about y,
+    2 atan2(q_y, q_w), is 0 for every one of them, and the clamp built on it pumped energy into the robot."""
+    from scipy.spatial.transform import Rotation
+
+    base = Rotation.from_rotvec([0.0, theta_rad, 0.0])
+    if half_turn_about_z:
+        base = Rotation.from_rotvec([0.0, 0.0, math.pi]) * base
+    x_axis = base.as_matrix()[:, 0]
+    assert angle_about_y(tuple(base.as_quat())) == pytest.approx(math.atan2(-x_axis[2], x_axis[0]), abs=1e-12)
+    for delta in (1e-4, 0.3, -0.7):
+        turned = Rotation.from_rotvec([0.0, delta, 0.0]) * base
+        change = angle_about_y(tuple(turned.as_quat())) - angle_about_y(tuple(base.as_quat()))
+        assert math.remainder(change - delta, 2.0 * math.pi) == pytest.approx(0.0, abs=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------- the world
