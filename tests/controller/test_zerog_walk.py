@@ -1,5 +1,6 @@
-"""The paper's second experiment in `sim` (docs/air-table.md, "The experiment"): the two-arm robot walks its
-gait cycle on the air table, each arm's pinch landing on the next bar, on both planners.
+"""The paper's second experiment (docs/air-table.md, "The experiment"), as the issue asks it: `astroclimb
+compare --config controller/configs/zerog_arms.toml --cycles 1`. The two-arm robot walks its gait cycle on
+the air table, each arm's pinch landing on the next bar, on both planners.
 
 The paper's claim is about the reactions: in a swing, RAMP shakes the platform less than the baseline
 (the IMU's peaks, its Fig. 8). Each planner walks once: the world is deterministic and both walks go
@@ -7,19 +8,31 @@ through the same gait, so a swing's peaks are one planner's against the other's 
 
 import pytest
 
-from controller.cli.sim_cmd import simulate
-from controller.config import CONFIG_DIR, load_config
-from tests.controller.test_sim_cmd import sim_args
+import json
 
-pytestmark = pytest.mark.slow  # two 40 s walks
+from controller.config import CONFIG_DIR
+
+pytestmark = pytest.mark.slow  # two 40 s walks, one process each
 
 ZEROG = CONFIG_DIR / "zerog_arms.toml"
 
 
 @pytest.fixture(scope="module")
-def walks():
-    cfg = load_config(ZEROG)
-    return {planner: simulate(cfg, sim_args(config=str(ZEROG), planner=planner)) for planner in ("ramp", "baseline")}
+def report(tmp_path_factory):
+    from controller.cli import main
+
+    out = tmp_path_factory.mktemp("zerog") / "report"
+    assert main(["compare", "--config", str(ZEROG), "--cycles", "1", "--out", str(out), "--quiet", "--json"]) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def walks(report):
+    return {run["planner"]: run for run in report["runs"]}
+
+
+def test_the_report_says_both_planners_completed_the_cycle(report):
+    assert {p: report["aggregates"][p]["runs_completed"] for p in ("ramp", "baseline")} == {"ramp": 1, "baseline": 1}
 
 
 @pytest.mark.parametrize("planner", ["ramp", "baseline"])

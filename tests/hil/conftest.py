@@ -66,9 +66,12 @@ def rig_bench(cfg: Config, *faults: str, rate_hz: float = 250.0, **rig_kw: Any) 
         rig.close()
 
 
-def walk_args(*, faults: tuple[str, ...] = (), rate: float | None = None) -> argparse.Namespace:
+def walk_args(*, faults: tuple[str, ...] = (), rate: float | None = None,
+              max_time_s: float | None = None) -> argparse.Namespace:
+    """hil's arguments for one cycle; ``max_time_s``: its ``--max-time`` (a controlled stop then)."""
     return argparse.Namespace(planner="ramp", terrain_seed=None, sigma=None, hurst=None, cycles=1, rate=rate,
-                              realtime=False, quiet=True, rerun="off", fault=list(faults), scenario=None)
+                              realtime=False, quiet=True, rerun="off", fault=list(faults), scenario=None,
+                              max_time=max_time_s)
 
 
 @pytest.fixture(scope="session")

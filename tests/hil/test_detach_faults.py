@@ -122,7 +122,7 @@ def test_hil_faults_still_raise_hil_error_and_know_the_new_kinds(dxl_cfg):
 @pytest.mark.slow
 @pytest.mark.hil
 def test_through_the_real_drivers_a_lost_grip_is_found_like_in_sim(tmp_path):
-    """`astroclimb hil --cycles 1 --fault detach:rf@5.0` with hil's own config, its joints' sensors ideal (as
+    """`astroclimb hil --cycles 1 --fault detach:rf@5.0 --max-time 7` with hil's own config, its joints' sensors ideal (as
     sim's: the test is of the gripper's path through the driver, not of the sensors): the gripper servo reads
     as a closed, empty gripper and the controller finds rf lost the next cycle, as in sim. What the
     recovery then does is judged in sim (tests/controller/test_never_lost.py): through hil's wall-clock
@@ -132,7 +132,8 @@ def test_through_the_real_drivers_a_lost_grip_is_found_like_in_sim(tmp_path):
 
     cfg = tmp_path / "ideal.toml"
     cfg.write_text(f'extends = "{DXL}"\n[hil]\nsensor = "ideal"\n')
-    s = hil_walk(load_config(cfg), walk_args(faults=("detach:rf@5.0",)))
+    # stopped at 7 s (--max-time): the loss at 5 s is found, and the stop lets its recovery finish first
+    s = hil_walk(load_config(cfg), walk_args(faults=("detach:rf@5.0",), max_time_s=7.0))
     # rf's loss found the next cycle
     assert s["grip_losses"][0]["limb"] == "rf" and s["grip_losses"][0]["detected_after_s"] <= 0.02
     assert s["grip_losses"][0]["cause"] == "gripper reports empty"
