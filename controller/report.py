@@ -86,6 +86,9 @@ PAPER_NOTE = ("The terrain's roughness (Hurst) and several other settings are th
 # ---------------------------------------------------------------------------------------------- aggregates
 
 
+AIR_TABLE_KEY = ("table", "air_table", "")  # the air table's runs: one world, whatever their seed
+
+
 def terrain_key(summary: dict[str, Any]) -> tuple:
     """(seed, sigma_m, hurst) of a generated terrain, ("file", name, sha256[:12]) of a terrain file: the runs
     with the same key walked the same world."""
@@ -93,10 +96,14 @@ def terrain_key(summary: dict[str, Any]) -> tuple:
     if t.get("source") == "file":
         p = t.get("provenance", {})
         return "file", Path(str(p.get("path", "?"))).name, str(p.get("sha256", ""))[:12]
+    if t.get("source") == "air_table":  # no terrain but the table's bars: its seed, sigma and Hurst mean nothing
+        return AIR_TABLE_KEY
     return int(summary["terrain_seed"]), float(summary["sigma_m"]), float(summary["hurst"])
 
 
 def terrain_label(key: tuple) -> str:
+    if key == AIR_TABLE_KEY:
+        return "the air table"
     if key[0] == "file":
         return f"{key[1]} (sha256 {key[2]})"
     seed, sigma_m, hurst = key
@@ -105,6 +112,8 @@ def terrain_label(key: tuple) -> str:
 
 def terrain_slug(key: tuple) -> str:
     """A file-name-safe name of a terrain, e.g. ``s1-h0.80-sig30mm`` (a file's: ``file-NAME-SHA``)."""
+    if key == AIR_TABLE_KEY:
+        return "air-table"
     if key[0] == "file":
         name = "".join(c if c.isalnum() or c in "-_." else "_" for c in key[1])
         return f"file-{name}-{key[2]}"
@@ -178,8 +187,9 @@ def first_failing_hurst(aggregates: dict[str, dict[str, Any]], planner: str) -> 
     return max(failing) if failing else None
 
 
-def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float) -> str:
-    """What the runs show, in plain sentences, whichever way it went."""
+def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float, worlds: str = "terrain(s) tried") -> str:
+    """What the runs show, in plain sentences, whichever way it went. ``worlds`` names what the runs walked
+    on ("walk(s) on the air table" there)."""
     if not aggregates:
         raise ReportError("no runs to report")
     names = [p for p in PLANNER_ORDER if p in aggregates] + [p for p in aggregates if p not in PLANNER_ORDER]
@@ -191,7 +201,7 @@ def findings(aggregates: dict[str, dict[str, Any]], holding_force_n: float) -> s
     parts: list[str] = []
     failed = {p: aggregates[p]["runs_with_detachment"] for p in names}
     if not any(failed.values()):
-        parts.append(f"Neither planner detached a gripper in any of the {a0['runs']} terrain(s) tried"
+        parts.append(f"Neither planner detached a gripper in any of the {a0['runs']} {worlds}"
                      + (f" (Hurst {', '.join(a0['per_hurst'])})" if n_h > 1 else "") + ".")
     else:
         parts.append("; ".join(f"{PLANNER_LABEL.get(p, p)} detached in {failed[p]} of {aggregates[p]['runs']} "
@@ -251,13 +261,16 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
     holding = float(meta.get("holding_force_n", 0.9))
     what = (f"walks to {', '.join(str(g) for g in meta['goals'])} (at most {meta.get('max_steps', '?')} steps)"
             if meta.get("goals") else f"{meta.get('cycles', '?')} gait cycle(s)")
+    keys = {terrain_key(s) for s in summaries}
+    table = keys == {AIR_TABLE_KEY}
     lines = ["# astroclimb compare: baseline vs RAMP", "",
-             f"{what} per run on {len({terrain_key(s) for s in summaries})} "
-             f"terrain(s); holding force {holding:.2f} N; config `{meta.get('config', '?')}`; "
+             f"{what} per run on " + ("the air table" if table else f"{len(keys)} terrain(s)")
+             + f"; holding force {holding:.2f} N; config `{meta.get('config', '?')}`; "
              f"wall time {float(meta.get('wall_s', 0.0)):.0f} s.", "",
              f"Command: `{meta.get('command', 'astroclimb compare')}`", "",
              PAPER_NOTE, "",
-             "## What the runs show", "", findings(aggregates, holding), "",
+             "## What the runs show", "",
+             findings(aggregates, holding, "walk(s) on the air table" if table else "terrain(s) tried"), "",
              "## Per planner", "",
              "| | " + " | ".join(PLANNER_LABEL.get(p, p) for p in names) + " |",
              "|---|" + "---:|" * len(names)]
@@ -282,7 +295,8 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
     by_key: dict[tuple[int, float, float], dict[str, dict[str, Any]]] = {}
     for s in summaries:
         by_key.setdefault(terrain_key(s), {})[s["planner"]] = s
-    for key in sorted(by_key, key=lambda k: (1, k[1], k[2], 0.0) if k[0] == "file" else (0, -k[2], k[0], k[1])):
+    for key in sorted(by_key, key=lambda k: (1, k[1], k[2], 0.0) if k[0] in ("file", "table")
+                      else (0, -k[2], k[0], k[1])):
         runs = by_key[key]
 
         def cell(fmt, runs=runs) -> str:
@@ -291,8 +305,8 @@ def render_markdown(summaries: Sequence[dict[str, Any]], aggregates: dict[str, d
         def flag(f: float) -> str:
             return f"**{f:.3f}**" if f > holding else f"{f:.3f}"
 
-        where = (f"{key[1]} (file) | - | - | " if key[0] == "file"
-                 else f"{key[0]} | {key[1] * 1000:.0f} | {key[2]:.2f} | ")
+        where = ("the air table | - | - | " if key == AIR_TABLE_KEY else f"{key[1]} (file) | - | - | "
+                 if key[0] == "file" else f"{key[0]} | {key[1] * 1000:.0f} | {key[2]:.2f} | ")
         lines.append(f"| {where}"
                      + " | ".join([cell(lambda s: f"{s['steps_completed']}/{s['steps_requested']}"),
                                    cell(lambda s: f"{len(s['detachments'])}"),

@@ -101,6 +101,18 @@ def test_the_report_gives_each_planners_imu_peaks_and_which_completed_as_the_pap
     assert np.isnan(old["ramp"]["imu_lin_acc_max_m_s2"]) and "IMU" not in findings(old, 0.9)
 
 
+def test_on_the_air_table_the_report_names_the_table_not_a_terrain():
+    """The table has no terrain: its walks' seed, sigma and Hurst (the config's, unused) are not reported."""
+    summaries = [dict(fake_summary(p, 1, 0.8), terrain={"source": "air_table"}, world="air_table")
+                 for p in ("baseline", "ramp")]
+    md = render_markdown(summaries, aggregate_runs(summaries, 0.9), [], {"holding_force_n": 0.9, "cycles": 1})
+    assert "1 gait cycle(s) per run on the air table;" in md
+    assert "any of the 1 walk(s) on the air table." in md
+    assert "| the air table | - | - | 4/4 / 4/4 |" in md
+    assert "terrain(s)" not in md and "| 1 | 30 | 0.80 |" not in md
+    assert terrain_key(summaries[0]) == terrain_key(summaries[1])  # one world, the runs side by side
+
+
 def test_markdown_puts_the_planners_side_by_side_and_flags_forces_over_the_limit():
     summaries = fake_runs()
     md = render_markdown(summaries, aggregate_runs(summaries, 0.9), [], {"holding_force_n": 0.9, "cycles": 1})
