@@ -170,6 +170,21 @@ def check_world_args(cfg: Any, args: argparse.Namespace, *, strict: bool = True)
                           "but its bars ([sim] world = \"air_table\")")
 
 
+def check_table_axes(cfg: Any, flags: dict[str, Any]) -> None:
+    """A grid of walks (`compare`, `campaign`) on the air table: its terrain axes (``flags``: each flag's
+    value, None where not given, e.g. ``{"--seeds": "1,2", "--hurst": None}``) are one ConfigError naming
+    them, before any walk starts (each walk would refuse them in turn: :func:`check_world_args`)."""
+    from controller.errors import ConfigError
+
+    if cfg.sim.world != "air_table":
+        return
+    given = [f"{flag} {','.join(map(str, value)) if isinstance(value, (list, tuple)) else value}"
+             for flag, value in flags.items() if value is not None and value != []]
+    if given:
+        raise ConfigError(f"{', '.join(given)}: the terrain's flags do not apply to the air table: it has no terrain "
+                          "but its bars ([sim] world = \"air_table\")")
+
+
 def check_terrain_args(args: argparse.Namespace) -> None:
     """``--terrain`` with the fractal's own flags is a contradiction: one ConfigError naming them."""
     from controller.errors import ConfigError

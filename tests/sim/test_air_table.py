@@ -318,6 +318,23 @@ def test_the_terrain_flags_are_refused_on_the_table_in_one_line(argv, named):
     check_world_args(config_from_table({}), args)  # the asteroid takes them
 
 
+@pytest.mark.parametrize("command, argv, named", [
+    ("compare", ["--seeds", "1,2"], "--seeds 1,2"), ("compare", ["--sigma", "0.01"], "--sigma 0.01"),
+    ("campaign", ["--hurst", "0.5,0.3"], "--hurst 0.5,0.3"), ("campaign", ["--seeds", "1-3"], "--seeds 1-3")])
+def test_a_grid_of_walks_on_the_table_refuses_a_terrain_axis_before_any_walk(tmp_path, capsys, command, argv, named):
+    """compare and campaign: one line naming the flags and nothing written, rather than every walk refused in
+    turn after the grid has started."""
+    from controller.cli import main
+
+    out = tmp_path / "out"
+    assert main([command, "--config", str(CONFIG_DIR / "zerog_arms.toml"), "--cycles", "1", "--out", str(out),
+                 "--quiet", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"{named}: the terrain's flags do not apply to the air table: it has no terrain but its bars "
+                        "([sim] world = \"air_table\")") and "\n" not in err
+    assert not out.exists()
+
+
 def test_a_walk_of_a_campaign_given_the_configs_own_terrain_values_stands_on_the_table():
     from controller.cli.terrain_args import walk_ground
 
