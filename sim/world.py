@@ -235,15 +235,13 @@ class World(WorldReads, GripperHolds, StanceSpawn):
                         forces[i] = (fx, fy, fz)
                         if clamped:  # the jaws on the post resist the gripper's turn about y, up to their friction
                             angle = angle_about_y(st[5])
-                            turn = angle - clamp_angle[i]
-                            turn -= 2.0 * math.pi * round(turn / (2.0 * math.pi))
-                            w_y = st[7][1]
-                            t_y = -k_rot * (turn + w_y * dt) - d_rot * w_y
+                            turn = math.remainder(angle - clamp_angle[i], 2.0 * math.pi)
+                            t_y = -k_rot * (turn + wy * dt) - d_rot * wy
                             if t_y > tau_max or t_y < -tau_max:
                                 # the jaws slip round the post (a round post stays gripped): the friction's
                                 # torque, and the spring's rest follows so that it is just that
                                 t_y = tau_max if t_y > 0.0 else -tau_max
-                                clamp_angle[i] = angle - ((-t_y - d_rot * w_y) / k_rot - w_y * dt)
+                                clamp_angle[i] = angle - ((-t_y - d_rot * wy) / k_rot - wy * dt)
                             apply_torque(robot, link, (0.0, t_y, 0.0), world_frame, physicsClientId=cid)
                     else:
                         fx = fy = fz = 0.0

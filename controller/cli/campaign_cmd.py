@@ -121,12 +121,9 @@ def plan(args: argparse.Namespace):
     from controller.config import load_config
 
     from controller.cli.campaign.goals import goal_axes
-    from controller.cli.terrain_args import check_table_axes
 
-    cfg = load_config(args.config)
-    flags = {"--seeds": args.seeds, "--hurst": args.hurst, "--sigma": args.sigma}
-    check_table_axes(cfg, {**flags, "--terrain": getattr(args, "terrain", None)})
-    axes = goal_axes(args, cfg.sim.terrain.resolution_m, **flags)
+    axes = goal_axes(args, load_config(args.config), **{
+        "--seeds": args.seeds, "--hurst": args.hurst, "--sigma": args.sigma})
     return build_grid(config=args.config, planners=planners, seeds=seeds, hursts=hursts, sigmas=sigmas, sets=sets,
                       cycles=args.cycles, rate_hz=args.rate, out=args.out, order="seed", faults=faults, **axes)
 

@@ -158,13 +158,10 @@ def goal_axes_of(args: argparse.Namespace) -> dict[str, Any]:
     """compare's goal, start and terrain-file axes (:func:`controller.cli.campaign.goals.goal_axes`), the
     fractal's flags refused beside --terrain."""
     from controller.cli.campaign.goals import goal_axes
-    from controller.cli.terrain_args import check_table_axes
     from controller.config import load_config
 
-    cfg = load_config(args.config)
-    flags = {"--seeds": args.seeds, "--hurst": args.hurst, "--sigma": args.sigma}
-    check_table_axes(cfg, {**flags, "--terrain": getattr(args, "terrain", None)})
-    return goal_axes(args, cfg.sim.terrain.resolution_m, **flags)
+    return goal_axes(args, load_config(args.config), **{"--seeds": args.seeds, "--hurst": args.hurst,
+                                                        "--sigma": args.sigma})
 
 
 def check_args(args: argparse.Namespace) -> None:

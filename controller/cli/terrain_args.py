@@ -156,24 +156,19 @@ def check_world_args(cfg: Any, args: argparse.Namespace, *, strict: bool = True)
     flag whose value is not the config's ``[sim.terrain]`` one (what every walk checks, :func:`walk_ground`:
     a campaign's or compare's walk is given the config's seed, sigma and Hurst exponent, resolved, and a
     walk on the table ignores them)."""
-    from controller.errors import ConfigError
-
     if cfg.sim.world != "air_table":
         return
     t = cfg.sim.terrain
-    given = [f"{flag} {getattr(args, key)}" for flag, key, own in (
+    check_table_axes(cfg, {flag: getattr(args, key) for flag, key, own in (
         ("--terrain", "terrain", None), ("--terrain-seed", "terrain_seed", t.seed), ("--sigma", "sigma", t.sigma_m),
         ("--hurst", "hurst", t.hurst))
-        if getattr(args, key, None) is not None and (strict or own is None or getattr(args, key) != own)]
-    if given:
-        raise ConfigError(f"{', '.join(given)}: the terrain's flags do not apply to the air table: it has no terrain "
-                          "but its bars ([sim] world = \"air_table\")")
+        if getattr(args, key, None) is not None and (strict or own is None or getattr(args, key) != own)})
 
 
 def check_table_axes(cfg: Any, flags: dict[str, Any]) -> None:
     """A grid of walks (`compare`, `campaign`) on the air table: its terrain axes (``flags``: each flag's
     value, None where not given, e.g. ``{"--seeds": "1,2", "--hurst": None}``) are one ConfigError naming
-    them, before any walk starts (each walk would refuse them in turn: :func:`check_world_args`)."""
+    them (`compare` and `campaign` before any walk starts; a walk's own flags by :func:`check_world_args`)."""
     from controller.errors import ConfigError
 
     if cfg.sim.world != "air_table":

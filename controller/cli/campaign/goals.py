@@ -228,19 +228,23 @@ def add_goal_axis_args(p: argparse.ArgumentParser) -> None:
                    help=TERRAIN_HELP)
 
 
-def goal_axes(args: argparse.Namespace, resolution_m: float, **fractal_flags: Any) -> dict[str, Any]:
+def goal_axes(args: argparse.Namespace, cfg: Any, **fractal_flags: Any) -> dict[str, Any]:
     """The goal, start and terrain-file axes of the flags, as :func:`build_grid`'s keywords; every value
-    checked (a malformed goal names --goal and the waypoint; a terrain file is read now: a missing one is one
-    error before any walk; ``fractal_flags``, flag -> value, are refused beside --terrain)."""
+    checked (a malformed goal names --goal and the waypoint; a terrain file is read now, at ``cfg``'s
+    resolution: a missing one is one error before any walk; ``fractal_flags``, flag -> value, are refused
+    beside --terrain). On the air table every terrain axis is refused, before any walk starts."""
+    from controller.cli.terrain_args import check_table_axes
+
+    given = getattr(args, "terrain", None)
+    check_table_axes(cfg, {**fractal_flags, "--terrain": given})
     goals = parse_goal_axis(getattr(args, "goal", None))
     max_steps = int(getattr(args, "max_steps", DEFAULT_MAX_STEPS))
     if goals != [None]:
         check_max_steps(max_steps)
     start = parse_start(getattr(args, "start", None))
-    given = getattr(args, "terrain", None)
     if given:
         refuse_fractal_axes(given, **fractal_flags)  # before reading the files: the flags are wrong anyway
-    files = parse_terrain_axis(given, resolution_m)
+    files = parse_terrain_axis(given, cfg.sim.terrain.resolution_m)
     return {"goals": goals, "max_steps": max_steps, "start": start, "terrain_files": files}
 
 
